@@ -1,0 +1,1 @@
+//! Latency and throughput benches; see `benches/` in this package.

@@ -1,0 +1,1 @@
+//! UART bus scheduler: joint angles -> servo frames; feedback; traces.

@@ -1,0 +1,1 @@
+//! Gait planner: teleop command -> foot targets (body pose, tripod/ripple/wave gaits).

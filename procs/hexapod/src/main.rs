@@ -1,0 +1,31 @@
+//! `hexapod`: the one user-facing binary. Every process of the controller is a subcommand;
+//! this file only parses arguments, installs the tracing subscriber and dispatches.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Real-time multi-process hexapod controller.
+#[derive(Debug, Parser)]
+#[command(name = "hexapod", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match cli.command {
+        None => ExitCode::SUCCESS,
+    }
+}

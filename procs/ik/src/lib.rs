@@ -1,0 +1,1 @@
+//! Inverse kinematics: foot targets -> 30 joint angles.

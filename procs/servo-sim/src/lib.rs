@@ -1,0 +1,1 @@
+//! Thirty simulated servos (servo-fw + plant model) on a pseudo-terminal.

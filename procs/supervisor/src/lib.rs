@@ -1,0 +1,1 @@
+//! Supervisor: launches, watches, restarts and hot-swaps the processes.

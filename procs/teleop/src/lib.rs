@@ -1,0 +1,1 @@
+//! Network input: TCP server -> teleop commands; the PC remote client.

@@ -1,0 +1,1 @@
+//! Workspace integration tests; see `tests/` beside this crate's `src/`.

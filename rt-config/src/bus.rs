@@ -1,0 +1,78 @@
+//! Bus scheduler settings (ARCHITECTURE.md section 7) and the servo simulator.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+/// Baud rates the servo firmware supports (register 1, table 2.5).
+pub const SUPPORTED_BAUDS: [u32; 5] = [9600, 57_600, 115_200, 1_000_000, 2_000_000];
+
+/// Handling of the 1-wire half-duplex line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EchoMode {
+    /// Every byte sent comes back on the receive line; read it back and compare (a mismatch
+    /// is a collision).
+    Echo,
+    /// The kernel's RS485 mode switches the direction; nothing is echoed.
+    Rs485,
+    /// No echo (a two-wire adapter).
+    None,
+}
+
+/// UART bus scheduler settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BusConfig {
+    /// Serial device; `None` drives the simulated servos of [`ServoSimConfig`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub port: Option<PathBuf>,
+    /// Line speed, baud (one of [`SUPPORTED_BAUDS`]).
+    pub baud: u32,
+    /// Echo handling of the 1-wire line.
+    pub echo: EchoMode,
+    /// Minimum idle line between two frames, µs (servo minimum 180).
+    pub inter_frame_gap_us: u32,
+    /// Time a servo is busy after a target-position write, µs.
+    pub write_busy_us: u32,
+    /// Time a servo is busy after any other frame, µs.
+    pub other_busy_us: u32,
+    /// A read holds the line until its response ends or this long after the request, µs.
+    pub response_timeout_us: u32,
+    /// Reads added to each cycle, rotating over the servos.
+    pub reads_per_cycle: u8,
+    /// Include current reads in the rotation (else present position only).
+    pub read_current: bool,
+    /// Record every frame to this file (ARCHITECTURE.md section 8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trace: Option<PathBuf>,
+}
+
+impl BusConfig {
+    /// Time on the wire of one byte at the configured baud (10 bits), nanoseconds.
+    pub fn byte_time_ns(&self) -> u64 {
+        10_000_000_000 / u64::from(self.baud.max(1))
+    }
+}
+
+/// Simulated servos behind a pseudo-terminal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoSimConfig {
+    /// Path of the symlink to the pty's slave side.
+    pub link_path: PathBuf,
+    /// Number of simulated servos.
+    pub servo_count: u8,
+    /// ID of the first simulated servo; the others follow consecutively.
+    pub first_id: u8,
+    /// Pace bytes at the bus baud (10 bits a byte) as the real line does.
+    pub pace_bytes: bool,
+    /// Constant load torque on every output shaft, N·m.
+    pub load_torque_nm: f64,
+    /// Seed of the simulated sensor noise.
+    pub seed: u64,
+    /// Directory where each servo's persistent registers (ID, baud) are stored; `None` keeps
+    /// them in memory.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub storage_dir: Option<PathBuf>,
+}

@@ -1,0 +1,592 @@
+//! Range and consistency checks of a deserialized [`Config`].
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use crate::bus::SUPPORTED_BAUDS;
+use crate::error::Issue;
+use crate::robot::{MAX_SERVO_ID, SERVO_MAX_DEG, SERVO_MIN_DEG};
+use crate::rt::{RtSettings, MAX_FIFO_PRIORITY};
+use crate::{Config, JointConfig};
+
+/// Servo minimum idle line between frames, µs (thesis 2.5).
+const MIN_INTER_FRAME_GAP_US: u32 = 180;
+/// Servo busy time after a target write, µs (thesis 2.5).
+const MIN_WRITE_BUSY_US: u32 = 5000;
+/// Servo busy time after any other frame, µs (thesis 2.5).
+const MIN_OTHER_BUSY_US: u32 = 2000;
+/// Longest response frame: header 4, ID, error, length, 4 data bytes, CRC 2.
+const MAX_RESPONSE_BYTES: u64 = 13;
+/// Largest body Euler angle a limit may allow, degrees.
+const MAX_POSE_ANGLE_DEG: f64 = 45.0;
+/// Processes that are not launch entries but may have `[rt.process.<name>]`.
+const NON_LAUNCHED: [&str; 1] = ["supervisor"];
+
+struct Checker {
+    issues: Vec<Issue>,
+}
+
+impl Checker {
+    fn fail(&mut self, key: impl Into<String>, reason: impl Into<String>) {
+        self.issues.push(Issue {
+            key: key.into(),
+            reason: reason.into(),
+            location: None,
+        });
+    }
+
+    /// Finite; returns whether it was.
+    fn finite(&mut self, key: &str, v: f64) -> bool {
+        if v.is_finite() {
+            true
+        } else {
+            self.fail(key, format!("must be a finite number, got {v}"));
+            false
+        }
+    }
+
+    /// Finite and > 0; returns whether it was.
+    fn positive(&mut self, key: &str, v: f64) -> bool {
+        if !self.finite(key, v) {
+            return false;
+        }
+        if v > 0.0 {
+            true
+        } else {
+            self.fail(key, format!("must be positive, got {v}"));
+            false
+        }
+    }
+
+    /// Finite and within `[lo, hi]`.
+    fn within(&mut self, key: &str, v: f64, lo: f64, hi: f64, unit: &str) -> bool {
+        if !self.finite(key, v) {
+            return false;
+        }
+        if (lo..=hi).contains(&v) {
+            true
+        } else {
+            self.fail(key, format!("{v} {unit} is outside {lo}..={hi} {unit}"));
+            false
+        }
+    }
+
+    fn nonzero(&mut self, key: &str, v: u32) {
+        if v == 0 {
+            self.fail(key, "must be greater than 0");
+        }
+    }
+
+    fn joint(&mut self, key: &str, j: &JointConfig) {
+        if j.servo_id > MAX_SERVO_ID {
+            self.fail(
+                format!("{key}.servo_id"),
+                format!(
+                    "servo ID {} is outside 0..={MAX_SERVO_ID} (254 is broadcast)",
+                    j.servo_id
+                ),
+            );
+        }
+        if j.direction != 1 && j.direction != -1 {
+            self.fail(
+                format!("{key}.direction"),
+                format!("must be 1 or -1, got {}", j.direction),
+            );
+        }
+        self.within(
+            &format!("{key}.offset_deg"),
+            j.offset_deg,
+            -135.0,
+            135.0,
+            "deg",
+        );
+        let min_ok = self.within(
+            &format!("{key}.min_deg"),
+            j.min_deg,
+            SERVO_MIN_DEG,
+            SERVO_MAX_DEG,
+            "deg",
+        );
+        let max_ok = self.within(
+            &format!("{key}.max_deg"),
+            j.max_deg,
+            SERVO_MIN_DEG,
+            SERVO_MAX_DEG,
+            "deg",
+        );
+        if min_ok && max_ok && j.min_deg >= j.max_deg {
+            self.fail(
+                format!("{key}.min_deg"),
+                format!("min_deg {} must be below max_deg {}", j.min_deg, j.max_deg),
+            );
+        }
+    }
+
+    fn rt(&mut self, key: &str, rt: &RtSettings) {
+        if let Some(p) = rt.priority {
+            if !(1..=MAX_FIFO_PRIORITY).contains(&p) {
+                self.fail(
+                    format!("{key}.priority"),
+                    format!("SCHED_FIFO priority {p} is outside 1..={MAX_FIFO_PRIORITY}"),
+                );
+            }
+        }
+        let mut seen = BTreeSet::new();
+        for (i, &cpu) in rt.cpus.iter().enumerate() {
+            if cpu >= rustix::thread::CpuSet::MAX_CPU {
+                self.fail(
+                    format!("{key}.cpus[{i}]"),
+                    format!(
+                        "CPU {cpu} is beyond the largest CPU set ({})",
+                        rustix::thread::CpuSet::MAX_CPU
+                    ),
+                );
+            } else if !seen.insert(cpu) {
+                self.fail(
+                    format!("{key}.cpus[{i}]"),
+                    format!("CPU {cpu} is listed twice"),
+                );
+            }
+        }
+    }
+}
+
+/// |p3 p5| for a foot `radius` out and `height` below S0, foot link straight down.
+fn reach(c: &Config, radius: f64, height: f64) -> f64 {
+    let d = &c.robot.leg;
+    (radius - d.d2).hypot(-height + d.a5 - d.d1)
+}
+
+impl Config {
+    /// Every problem of the configuration (no locations; the loaders add them).
+    pub(crate) fn issues(&self) -> Vec<Issue> {
+        let mut ck = Checker { issues: Vec::new() };
+        self.check_robot(&mut ck);
+        self.check_gait(&mut ck);
+        self.check_bus(&mut ck);
+        self.check_teleop(&mut ck);
+        self.check_safety(&mut ck);
+        self.check_rt_launch(&mut ck);
+        ck.issues
+    }
+
+    fn check_robot(&self, ck: &mut Checker) {
+        let r = &self.robot;
+        ck.positive("robot.body_length_m", r.body_length_m);
+        ck.positive("robot.body_width_m", r.body_width_m);
+        let h_ok = ck.positive("robot.standing_height_m", r.standing_height_m);
+        let r_ok = ck.positive("robot.stance_radius_m", r.stance_radius_m);
+        let d = &r.leg;
+        let mut links_ok = true;
+        for (name, v) in [
+            ("d1", d.d1),
+            ("d2", d.d2),
+            ("a3", d.a3),
+            ("a4", d.a4),
+            ("a5", d.a5),
+        ] {
+            if !v.is_finite() || v <= 0.0 {
+                ck.fail(
+                    format!("robot.leg.{name}"),
+                    format!("link length must be positive, got {v}"),
+                );
+                links_ok = false;
+            }
+        }
+        if links_ok && h_ok && r_ok {
+            let (lo, hi) = ((d.a3 - d.a4).abs(), d.a3 + d.a4);
+            let l = r.default_reach_m();
+            if !(l > lo && l < hi) {
+                ck.fail(
+                    "robot.stance_radius_m",
+                    format!(
+                        "default foot point unreachable: |p3 p5| = {l:.4} m at stance radius {} m and \
+                         height {} m is outside ({lo:.4}, {hi:.4}) m",
+                        r.stance_radius_m, r.standing_height_m
+                    ),
+                );
+            }
+        }
+        let mut names: BTreeMap<&str, usize> = BTreeMap::new();
+        let mut ids: BTreeMap<u8, String> = BTreeMap::new();
+        for (i, leg) in r.legs.iter().enumerate() {
+            let key = format!("robot.legs[{i}]");
+            if leg.name.trim().is_empty() {
+                ck.fail(format!("{key}.name"), "must not be empty");
+            } else if let Some(first) = names.insert(&leg.name, i) {
+                ck.fail(
+                    format!("{key}.name"),
+                    format!("name {:?} is also leg robot.legs[{first}]", leg.name),
+                );
+            }
+            ck.finite(&format!("{key}.mount_x_m"), leg.mount_x_m);
+            ck.finite(&format!("{key}.mount_y_m"), leg.mount_y_m);
+            ck.within(
+                &format!("{key}.mount_yaw_deg"),
+                leg.mount_yaw_deg,
+                -360.0,
+                360.0,
+                "deg",
+            );
+            for (j, joint) in leg.joints.iter().enumerate() {
+                let jkey = format!("{key}.joints[{j}]");
+                ck.joint(&jkey, joint);
+                if let Some(first) = ids.get(&joint.servo_id) {
+                    ck.fail(
+                        format!("{jkey}.servo_id"),
+                        format!(
+                            "servo ID {} is used twice (also by {first})",
+                            joint.servo_id
+                        ),
+                    );
+                } else {
+                    ids.insert(joint.servo_id, jkey);
+                }
+            }
+        }
+        if self.bus.port.is_none() {
+            let s = &self.servo_sim;
+            let first = u32::from(s.first_id);
+            let last = first + u32::from(s.servo_count.max(1)) - 1;
+            if let Some((id, key)) = ids
+                .iter()
+                .find(|(id, _)| !(first..=last).contains(&u32::from(**id)))
+            {
+                ck.fail(
+                    "servo_sim.servo_count",
+                    format!(
+                        "the simulator serves IDs {first}..={last}, but {key}.servo_id is {id} \
+                         (bus.port is unset, so the bus talks to the simulator)"
+                    ),
+                );
+            }
+        }
+    }
+
+    fn check_gait(&self, ck: &mut Checker) {
+        let g = &self.gait;
+        let t_ok = ck.positive("gait.step_time_s", g.step_time_s);
+        let te_ok = ck.positive("gait.lift_time_s", g.lift_time_s);
+        let ts_ok = ck.positive("gait.period_s", g.period_s);
+        if t_ok && te_ok && 2.0 * g.lift_time_s > g.step_time_s / 2.0 {
+            ck.fail(
+                "gait.lift_time_s",
+                format!(
+                    "lift and placement (2 T_e = {} s) must fit into the swing T/2 = {} s",
+                    2.0 * g.lift_time_s,
+                    g.step_time_s / 2.0
+                ),
+            );
+        }
+        if te_ok && ts_ok && g.period_s >= g.lift_time_s {
+            ck.fail(
+                "gait.period_s",
+                format!(
+                    "compute step T_s = {} s must be shorter than the lift time T_e = {} s",
+                    g.period_s, g.lift_time_s
+                ),
+            );
+        }
+        let zd_ok = ck.positive("gait.lift_height_m", g.lift_height_m);
+        ck.positive("gait.accel_max_mps2", g.accel_max_mps2);
+        ck.positive("gait.max_speed_mps", g.max_speed_mps);
+        if ck.finite("gait.max_yaw_rate_radps", g.max_yaw_rate_radps) && g.max_yaw_rate_radps < 0.0
+        {
+            ck.fail(
+                "gait.max_yaw_rate_radps",
+                format!("must not be negative, got {}", g.max_yaw_rate_radps),
+            );
+        }
+        let lo_ok = ck.positive("gait.min_height_m", g.min_height_m);
+        let hi_ok = ck.positive("gait.max_height_m", g.max_height_m);
+        if lo_ok && hi_ok {
+            if g.min_height_m >= g.max_height_m {
+                ck.fail(
+                    "gait.min_height_m",
+                    format!(
+                        "min_height_m {} must be below max_height_m {}",
+                        g.min_height_m, g.max_height_m
+                    ),
+                );
+            }
+            let h = self.robot.standing_height_m;
+            if h.is_finite() && !(g.min_height_m..=g.max_height_m).contains(&h) {
+                ck.fail(
+                    "robot.standing_height_m",
+                    format!(
+                        "{h} m is outside the gait's height range {}..={} m",
+                        g.min_height_m, g.max_height_m
+                    ),
+                );
+            }
+            let d = &self.robot.leg;
+            let r = self.robot.stance_radius_m;
+            let all_finite = [d.d1, d.d2, d.a3, d.a4, d.a5, r]
+                .iter()
+                .all(|v| v.is_finite());
+            if all_finite {
+                let (lo, hi) = ((d.a3 - d.a4).abs(), d.a3 + d.a4);
+                for (key, height) in [
+                    ("gait.min_height_m", g.min_height_m),
+                    ("gait.max_height_m", g.max_height_m),
+                ] {
+                    let l = reach(self, r, height);
+                    if !(l > lo && l < hi) {
+                        ck.fail(
+                            key,
+                            format!(
+                                "the default foot point is unreachable at body height {height} m \
+                                 (|p3 p5| = {l:.4} m outside ({lo:.4}, {hi:.4}) m)"
+                            ),
+                        );
+                    }
+                }
+            }
+            if zd_ok && g.lift_height_m >= g.min_height_m {
+                ck.fail(
+                    "gait.lift_height_m",
+                    format!(
+                        "lift height {} m must be below the lowest body height {} m",
+                        g.lift_height_m, g.min_height_m
+                    ),
+                );
+            }
+        }
+        ck.within(
+            "gait.max_yaw_deg",
+            g.max_yaw_deg,
+            0.0,
+            MAX_POSE_ANGLE_DEG,
+            "deg",
+        );
+        ck.within(
+            "gait.max_pitch_deg",
+            g.max_pitch_deg,
+            0.0,
+            MAX_POSE_ANGLE_DEG,
+            "deg",
+        );
+        ck.within(
+            "gait.max_roll_deg",
+            g.max_roll_deg,
+            0.0,
+            MAX_POSE_ANGLE_DEG,
+            "deg",
+        );
+    }
+
+    fn check_bus(&self, ck: &mut Checker) {
+        let b = &self.bus;
+        if !SUPPORTED_BAUDS.contains(&b.baud) {
+            ck.fail(
+                "bus.baud",
+                format!(
+                    "{} is not a servo baud rate (one of {SUPPORTED_BAUDS:?})",
+                    b.baud
+                ),
+            );
+        }
+        if b.port.as_ref().is_some_and(|p| p.as_os_str().is_empty()) {
+            ck.fail(
+                "bus.port",
+                "must not be empty (leave it unset for the simulator)",
+            );
+        }
+        if b.trace.as_ref().is_some_and(|p| p.as_os_str().is_empty()) {
+            ck.fail(
+                "bus.trace",
+                "must not be empty (leave it unset for no trace)",
+            );
+        }
+        if b.inter_frame_gap_us < MIN_INTER_FRAME_GAP_US {
+            ck.fail(
+                "bus.inter_frame_gap_us",
+                format!(
+                    "{} us is below the servo's minimum idle line of {MIN_INTER_FRAME_GAP_US} us",
+                    b.inter_frame_gap_us
+                ),
+            );
+        }
+        if b.write_busy_us < MIN_WRITE_BUSY_US {
+            ck.fail(
+                "bus.write_busy_us",
+                format!("{} us is below the servo's busy time after a target write, {MIN_WRITE_BUSY_US} us", b.write_busy_us),
+            );
+        }
+        if b.other_busy_us < MIN_OTHER_BUSY_US {
+            ck.fail(
+                "bus.other_busy_us",
+                format!(
+                    "{} us is below the servo's busy time after a frame, {MIN_OTHER_BUSY_US} us",
+                    b.other_busy_us
+                ),
+            );
+        }
+        if SUPPORTED_BAUDS.contains(&b.baud) {
+            let wire_us = MAX_RESPONSE_BYTES * 10 * 1_000_000 / u64::from(b.baud);
+            if u64::from(b.response_timeout_us) <= wire_us {
+                ck.fail(
+                    "bus.response_timeout_us",
+                    format!(
+                        "{} us is not longer than the longest response on the wire ({wire_us} us at {} baud)",
+                        b.response_timeout_us, b.baud
+                    ),
+                );
+            }
+        }
+        if usize::from(b.reads_per_cycle) > crate::SERVO_COUNT {
+            ck.fail(
+                "bus.reads_per_cycle",
+                format!(
+                    "{} is more than the {} servos",
+                    b.reads_per_cycle,
+                    crate::SERVO_COUNT
+                ),
+            );
+        }
+        let s = &self.servo_sim;
+        if s.link_path.as_os_str().is_empty() {
+            ck.fail("servo_sim.link_path", "must not be empty");
+        }
+        if s.servo_count == 0 {
+            ck.fail("servo_sim.servo_count", "must be at least 1");
+        } else if u32::from(s.first_id) + u32::from(s.servo_count) - 1 > u32::from(MAX_SERVO_ID) {
+            ck.fail(
+                "servo_sim.servo_count",
+                format!(
+                    "IDs {} + {} servos run past {MAX_SERVO_ID}",
+                    s.first_id, s.servo_count
+                ),
+            );
+        }
+        ck.finite("servo_sim.load_torque_nm", s.load_torque_nm);
+        if s.storage_dir
+            .as_ref()
+            .is_some_and(|p| p.as_os_str().is_empty())
+        {
+            ck.fail(
+                "servo_sim.storage_dir",
+                "must not be empty (leave it unset to keep registers in memory)",
+            );
+        }
+    }
+
+    fn check_teleop(&self, ck: &mut Checker) {
+        let t = &self.teleop;
+        match &t.token {
+            None if !t.listen.is_loopback() => ck.fail(
+                "teleop.listen",
+                format!(
+                    "{} is not a loopback address: set teleop.token to require authentication",
+                    t.listen
+                ),
+            ),
+            Some(tok) if tok.chars().count() < 8 => {
+                ck.fail("teleop.token", "must be at least 8 characters");
+            }
+            _ => {}
+        }
+        if !(128..=65536).contains(&t.max_line_bytes) {
+            ck.fail(
+                "teleop.max_line_bytes",
+                format!("{} is outside 128..=65536 bytes", t.max_line_bytes),
+            );
+        }
+        ck.nonzero("teleop.max_lines_per_s", t.max_lines_per_s);
+        ck.nonzero("teleop.status_period_ms", t.status_period_ms);
+        ck.nonzero("teleop.hello_timeout_ms", t.hello_timeout_ms);
+    }
+
+    fn check_safety(&self, ck: &mut Checker) {
+        let s = &self.safety;
+        ck.nonzero("safety.teleop_watchdog_ms", s.teleop_watchdog_ms);
+        ck.nonzero("safety.joint_hold_ms", s.joint_hold_ms);
+        let period_ms = self.gait.period_s * 1000.0;
+        if period_ms.is_finite() && f64::from(s.joint_hold_ms) <= period_ms {
+            ck.fail(
+                "safety.joint_hold_ms",
+                format!(
+                    "{} ms must be longer than the gait period {period_ms} ms",
+                    s.joint_hold_ms
+                ),
+            );
+        }
+        if period_ms.is_finite() && f64::from(s.teleop_watchdog_ms) <= period_ms {
+            ck.fail(
+                "safety.teleop_watchdog_ms",
+                format!(
+                    "{} ms must be longer than the gait period {period_ms} ms",
+                    s.teleop_watchdog_ms
+                ),
+            );
+        }
+        if s.motors_off_ms <= s.joint_hold_ms {
+            ck.fail(
+                "safety.motors_off_ms",
+                format!(
+                    "{} ms must be longer than safety.joint_hold_ms {} ms",
+                    s.motors_off_ms, s.joint_hold_ms
+                ),
+            );
+        }
+    }
+
+    fn check_rt_launch(&self, ck: &mut Checker) {
+        let l = &self.launch;
+        ck.nonzero("launch.stop_timeout_ms", l.stop_timeout_ms);
+        ck.nonzero("launch.heartbeat_timeout_ms", l.heartbeat_timeout_ms);
+        let mut names: BTreeMap<&str, usize> = BTreeMap::new();
+        for (i, p) in l.processes.iter().enumerate() {
+            let key = format!("launch.processes[{i}]");
+            if p.name.is_empty()
+                || p.name
+                    .chars()
+                    .any(|c| !(c.is_ascii_alphanumeric() || c == '-' || c == '_'))
+            {
+                ck.fail(
+                    format!("{key}.name"),
+                    format!("{:?} must be non-empty letters, digits, '-' or '_'", p.name),
+                );
+            } else if let Some(first) = names.insert(&p.name, i) {
+                ck.fail(
+                    format!("{key}.name"),
+                    format!("{:?} is also launch.processes[{first}]", p.name),
+                );
+            }
+            if p.command.as_ref().is_some_and(|c| c.as_os_str().is_empty()) {
+                ck.fail(
+                    format!("{key}.command"),
+                    "must not be empty (leave it unset for the own executable)",
+                );
+            }
+            ck.rt(&format!("{key}.rt"), &p.rt);
+            ck.nonzero(&format!("{key}.ready_timeout_ms"), p.ready_timeout_ms);
+            let r = &p.restart;
+            if r.backoff_max_ms < r.backoff_initial_ms {
+                ck.fail(
+                    format!("{key}.restart.backoff_max_ms"),
+                    format!(
+                        "{} ms is below backoff_initial_ms {} ms",
+                        r.backoff_max_ms, r.backoff_initial_ms
+                    ),
+                );
+            }
+            if r.kind != crate::RestartKind::Never && r.max_restarts_per_minute == 0 {
+                ck.fail(
+                    format!("{key}.restart.max_restarts_per_minute"),
+                    "must be at least 1 unless kind = \"never\"",
+                );
+            }
+        }
+        for (name, rt) in &self.rt.process {
+            let key = format!("rt.process.{name}");
+            if !names.contains_key(name.as_str()) && !NON_LAUNCHED.contains(&name.as_str()) {
+                let known: Vec<&str> = names.keys().copied().chain(NON_LAUNCHED).collect();
+                ck.fail(
+                    key.clone(),
+                    format!("no process named {name:?} (known: {})", known.join(", ")),
+                );
+            }
+            ck.rt(&key, rt);
+        }
+    }
+}

@@ -1,2 +1,127 @@
 //! Servo firmware logic and the wire protocol codec (no_std, no alloc).
+//!
+//! The thesis replaced the electronics of each RDS3225 servo with its own board (SAMD09/SAMD11,
+//! Cortex-M0+) and firmware (chapter 2). This crate is that firmware's logic, written so that
+//! the same code runs on the chip, inside the servo simulator (30 instances against a physical
+//! model) and in tests. It is sans-IO: bytes, ADC samples and time come in as arguments, the
+//! motor voltage and the response frames go out as return values.
+//!
+//! | module | thesis | what |
+//! |---|---|---|
+//! | [`protocol`] | 2.5.1 | frames, CRC-16/UMTS, streaming [`protocol::Receiver`]; also used by the host |
+//! | [`registers`] | table 2.5 | register numbers, sizes, ranges, typed values |
+//! | [`pid`] | 2.4.1, 2.4.3 | PID (eq. 2.2) with saturation and anti-windup; **units of the gains** |
+//! | [`profile`] | 2.4.2 | motion profiles 0, 1, 2 (eq. 2.3–2.12) |
+//! | [`spline`] | 2.4.4 | not-a-knot cubic spline (eq. 2.13–2.18), solved in fixed arrays |
+//! | [`calibration`] | 2.4.4 | angle ↔ ADC through the spline and its exact inverse |
+//! | [`storage`] | 2.5.1 | ID and baud rate kept across power cycles |
+//! | [`servo`] | all | [`Servo`]: the firmware of one servo, driven by the shell |
+//!
+//! # Using it
+//!
+//! ```
+//! use servo_fw::{Calibration, FirmwareConfig, MemStorage, Servo};
+//! use servo_fw::protocol::{Request, Payload};
+//! use servo_fw::registers::Register;
+//!
+//! let mut servo = Servo::new(MemStorage::new(), Calibration::nominal(), FirmwareConfig::default())
+//!     .expect("default config is valid");
+//! // The host asks servo 1 (factory ID) for its present position.
+//! let mut frame = [0u8; 14];
+//! let n = Request::read(1, Register::PresentPosition as u8, 2).emit(&mut frame).unwrap();
+//! let mut t = 0;
+//! for &b in &frame[..n] {
+//!     t += 1042; // 9600 baud: one byte every 1.04 ms
+//!     servo.on_rx_byte(b, t);
+//! }
+//! servo.control_step(t, 2048, None, None);
+//! let response = servo.poll_tx(t + 1_000).expect("answered after the response delay");
+//! assert_eq!(response.len(), 11);
+//! ```
+//!
+//! # Rules the firmware keeps
+//!
+//! **Control.** Every T_cycle = 2.14 ms the shell calls [`Servo::control_step`] with the
+//! potentiometer's ADC reading. The motion profile gives the set-point angle `p(t)`, the
+//! calibration spline turns it into the ADC value to reach, and the PID turns the difference
+//! (in volts at the ADC input) into the motor voltage, saturated to the 6 V supply and
+//! returned in volts (PWM duty = V / supply). Gains and units: [`pid`].
+//!
+//! **Move duration T.** The thesis fixes `T` for a move but not how. Here `T` is the interval
+//! between the last two target writes, clamped to `[move_time_min, move_time_max]`
+//! (default 2.14 ms .. 200 ms; the first write after power-up uses the maximum). When the host
+//! streams targets every cycle, each move ends just as the next target arrives, so the set
+//! point is continuous and lags the host by one period; an isolated write after a pause moves
+//! in 200 ms. A move starts at the current set point (not the measured position), so the set
+//! point never jumps; when the motor is switched on the set point starts at the measured
+//! position and moves to the target (if one was written) in `move_time_max`.
+//!
+//! **Present position** (register 3) is the exact inverse of the calibration spline applied
+//! to the last ADC sample (safeguarded Newton), in counts of 48496 per turn; see
+//! [`calibration`].
+//!
+//! **Busy time** (ARCHITECTURE.md 7). After processing a frame addressed to it (its ID or
+//! broadcast) the servo is busy for 5 ms after a write to register 4 (whatever its outcome) and
+//! 2 ms after any other frame ([`FirmwareConfig::busy_target_us`], `busy_other_us`), counted
+//! from the frame's last byte; it is also busy while a response waits for its delay. A frame
+//! for it that completes while busy is lost and counted ([`Counters::lost_busy`]): no state
+//! change, no response. It still parses every byte, so it stays in sync; frames for other
+//! servos, broadcast reads and other servos' responses never make it busy.
+//!
+//! **Responses.** Reads addressed to this ID are always answered; writes only in response
+//! mode 1 (register 2), where the mode after the write decides (writing 1 is acknowledged).
+//! Broadcasts are never answered (broadcast writes are applied, broadcast reads ignored). In
+//! mode 0 a rejected write is silent too (the host is not listening), but counted. The error
+//! byte is 3 for an invalid request, else 2 while a protection trip is latched (reads still
+//! carry their data), else 0. The response carries the ID the request was addressed to (also
+//! when it changed the ID).
+//!
+//! **Response delay** (register 11) is in units of **10 µs** (0..2.55 ms, default 20 = 200 µs),
+//! counted from the request's last byte. The thesis's prototype host needed tens of ms to turn
+//! the line around in software; this project's host reads its own echo instead and does not,
+//! so a fine unit is more useful than a long range.
+//!
+//! **Error 1 (CRC error).** A frame with a bad CRC cannot be trusted to be for us, and a
+//! wrong answer collides with other traffic. The servo answers error 1 (no data) only when a
+//! complete candidate frame had an intact header, this servo's exact ID (never broadcast), a
+//! valid access byte and length (so its extent was known), a bad CRC, no good frame was found
+//! in the same bytes, a response would have been due for it (a read, or a write in response
+//! mode 1), and the servo is not busy. Such a reply makes the servo busy like any other frame.
+//!
+//! **Baud rate** (register 1) changes after the response to the write has been sent (at once
+//! if there is none); ID and baud rate are persisted through [`Storage`] when written (a
+//! failing write keeps the new value in RAM and is counted).
+//!
+//! **Own echo.** On the 1-wire bus the servo receives its own response. After
+//! [`Servo::poll_tx`] it expects those bytes back, each within its byte slot plus half a byte
+//! time, and skips them; a different byte is a collision and is counted and parsed normally.
+//! A shell that does not loop the servo's bytes back works as well.
+//!
+//! **Protection.** The current is sampled every `measurement ratio` control steps (register
+//! 12, default 50, i.e. every 107 ms): [`Servo::current_sample_due`] tells the shell when.
+//! A sample whose magnitude exceeds the limit (register 10 write, default 2.5 A), or a
+//! temperature sample above the configured limit (70 °C), turns the motor off and latches
+//! error 2. Writing 1 to register 5 clears the latch and switches the motor on again; if the
+//! fault persists it trips again at the next sample.
+//!
+//! **Bad input.** Garbage, truncated frames, bad CRCs, impossible lengths, unknown registers,
+//! wrong lengths, out-of-range values: each has a documented reaction (error 3 or silence) and
+//! a counter, and changes nothing else. No input panics; numeric outputs are never NaN.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
+
+pub mod calibration;
+pub mod pid;
+pub mod profile;
+pub mod protocol;
+pub mod registers;
+pub mod servo;
+pub mod spline;
+pub mod storage;
+
+pub use calibration::{Calibration, CalibrationError, CalibrationPoint};
+pub use pid::{Pid, PidGains};
+pub use profile::{Move, ProfileKind};
+pub use protocol::ErrorCode;
+pub use registers::{Baud, Register, RegisterValue, ResponseMode};
+pub use servo::{ConfigError, Counters, FirmwareConfig, Servo, Trip};
+pub use storage::{MemStorage, Persistent, Storage, StorageError};

@@ -1,0 +1,446 @@
+//! The register file of thesis table 2.5: numbers, sizes, access rules and value ranges.
+//!
+//! | no | name | size | access | values (wire encoding, little-endian) |
+//! |---|---|---|---|---|
+//! | 0 | ID | 1 | rw, persistent | 0..=253 (`FE` is broadcast, `FF` reserved) |
+//! | 1 | baud rate | 1 | rw, persistent | code 0..=4, see [`Baud`]; applied after the response |
+//! | 2 | response mode | 1 | rw | 0 answer reads only, 1 answer writes too |
+//! | 3 | present position | 2 | read-only | 0..=48496 counts (0..360°) |
+//! | 4 | target position | 2 | rw | 6062 (45°) ..= 42434 (315°) counts |
+//! | 5 | motor enable | 1 | rw | 0 off, 1 on (writing 1 also clears a latched protection trip) |
+//! | 6 | profile | 1 | rw | 0 linear, 1 quadratic, 2 cubic ([`crate::profile`]) |
+//! | 7, 8, 9 | K_P, K_I, K_D | 4 | rw | f32, finite, ≥ 0 ([`crate::pid`] for units) |
+//! | 10 | current | 4 | rw | f32 A; read: last measured current, write: limit, finite, > 0 |
+//! | 11 | response delay | 1 | rw | 0..=255 in steps of 10 µs (0..2.55 ms) |
+//! | 12 | measurement ratio | 1 | rw | 1..=255 position samples per current sample |
+//!
+//! A read or write must use the register's exact size as its length; anything else (wrong
+//! length, unknown register, a write to register 3, a value out of range) is rejected with
+//! [`RegisterError`], which the firmware answers with error code 3 and no state change.
+//!
+//! [`RegisterValue`] is the typed value of one register. The firmware decodes writes with
+//! [`RegisterValue::decode_write`]; the host builds requests with [`RegisterValue::encode`]
+//! and decodes read responses with [`RegisterValue::decode_read`].
+
+use core::fmt;
+
+use crate::profile::ProfileKind;
+use crate::protocol::Payload;
+
+/// Position counts in one full turn: 48496 counts = 360° (register 3 spans 0..=48496).
+pub const COUNTS_PER_TURN: u16 = 48496;
+/// Largest present-position value (360°).
+pub const POSITION_MAX: u16 = COUNTS_PER_TURN;
+/// Smallest target position, 45°.
+pub const TARGET_MIN: u16 = 6062;
+/// Largest target position, 315°.
+pub const TARGET_MAX: u16 = 42434;
+/// Largest valid servo ID (`FE` is broadcast, `FF` is reserved).
+pub const ID_MAX: u8 = 0xFD;
+/// Unit of the response-delay register, in µs.
+pub const RESPONSE_DELAY_UNIT_US: u32 = 10;
+
+/// Converts position counts to an angle in radians (0..=48496 counts is 0..=2π).
+pub fn counts_to_rad(counts: u16) -> f64 {
+    f64::from(counts) * (core::f64::consts::TAU / f64::from(COUNTS_PER_TURN))
+}
+
+/// Converts an angle in radians to position counts, rounded and clamped to 0..=48496.
+/// NaN maps to 0.
+pub fn rad_to_counts(angle_rad: f64) -> u16 {
+    let c = libm::round(angle_rad * (f64::from(COUNTS_PER_TURN) / core::f64::consts::TAU));
+    if c >= f64::from(POSITION_MAX) {
+        POSITION_MAX
+    } else if c > 0.0 {
+        c as u16
+    } else {
+        0
+    }
+}
+
+/// Register numbers of table 2.5.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Register {
+    /// 0: servo ID (persistent).
+    Id = 0,
+    /// 1: baud rate code (persistent).
+    BaudRate = 1,
+    /// 2: response mode.
+    ResponseMode = 2,
+    /// 3: present position (read-only).
+    PresentPosition = 3,
+    /// 4: target position.
+    TargetPosition = 4,
+    /// 5: motor enable.
+    MotorEnable = 5,
+    /// 6: motion profile.
+    Profile = 6,
+    /// 7: proportional gain.
+    Kp = 7,
+    /// 8: integral gain.
+    Ki = 8,
+    /// 9: derivative gain.
+    Kd = 9,
+    /// 10: current (read: measured; write: limit).
+    Current = 10,
+    /// 11: response delay.
+    ResponseDelay = 11,
+    /// 12: measurement ratio.
+    MeasurementRatio = 12,
+}
+
+impl Register {
+    /// Every register, in number order.
+    pub const ALL: [Self; 13] = [
+        Self::Id,
+        Self::BaudRate,
+        Self::ResponseMode,
+        Self::PresentPosition,
+        Self::TargetPosition,
+        Self::MotorEnable,
+        Self::Profile,
+        Self::Kp,
+        Self::Ki,
+        Self::Kd,
+        Self::Current,
+        Self::ResponseDelay,
+        Self::MeasurementRatio,
+    ];
+
+    /// The register with this number, `None` if there is none.
+    pub const fn from_u8(number: u8) -> Option<Self> {
+        match number {
+            0 => Some(Self::Id),
+            1 => Some(Self::BaudRate),
+            2 => Some(Self::ResponseMode),
+            3 => Some(Self::PresentPosition),
+            4 => Some(Self::TargetPosition),
+            5 => Some(Self::MotorEnable),
+            6 => Some(Self::Profile),
+            7 => Some(Self::Kp),
+            8 => Some(Self::Ki),
+            9 => Some(Self::Kd),
+            10 => Some(Self::Current),
+            11 => Some(Self::ResponseDelay),
+            12 => Some(Self::MeasurementRatio),
+            _ => None,
+        }
+    }
+
+    /// Size of the register on the wire, in bytes.
+    pub const fn size(self) -> u8 {
+        match self {
+            Self::PresentPosition | Self::TargetPosition => 2,
+            Self::Kp | Self::Ki | Self::Kd | Self::Current => 4,
+            _ => 1,
+        }
+    }
+
+    /// Whether the register can be written (all but register 3).
+    pub const fn is_writable(self) -> bool {
+        !matches!(self, Self::PresentPosition)
+    }
+
+    /// Whether the register is kept across power cycles (ID and baud rate).
+    pub const fn is_persistent(self) -> bool {
+        matches!(self, Self::Id | Self::BaudRate)
+    }
+}
+
+/// UART baud rate, register 1 (thesis table 2.5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+#[repr(u8)]
+pub enum Baud {
+    /// Code 0: 9600 bit/s, the factory setting.
+    #[default]
+    B9600 = 0,
+    /// Code 1: 1 000 000 bit/s, what the robot runs.
+    B1M = 1,
+    /// Code 2: 2 000 000 bit/s.
+    B2M = 2,
+    /// Code 3: 57 600 bit/s.
+    B57600 = 3,
+    /// Code 4: 115 200 bit/s (the thesis prints 112500, a typo for the standard rate).
+    B115200 = 4,
+}
+
+impl Baud {
+    /// The baud rate for a register code, `None` for codes above 4.
+    pub const fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(Self::B9600),
+            1 => Some(Self::B1M),
+            2 => Some(Self::B2M),
+            3 => Some(Self::B57600),
+            4 => Some(Self::B115200),
+            _ => None,
+        }
+    }
+
+    /// The register code.
+    pub const fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// Bits per second.
+    pub const fn bits_per_second(self) -> u32 {
+        match self {
+            Self::B9600 => 9_600,
+            Self::B1M => 1_000_000,
+            Self::B2M => 2_000_000,
+            Self::B57600 => 57_600,
+            Self::B115200 => 115_200,
+        }
+    }
+
+    /// Time `len` bytes take on the wire (10 bits a byte), in µs, rounded up.
+    pub fn frame_time_us(self, len: usize) -> u64 {
+        crate::protocol::frame_time_us(len, self.bits_per_second())
+    }
+}
+
+/// Response mode, register 2.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub enum ResponseMode {
+    /// 0: answer reads only (writes are silent, also when rejected).
+    #[default]
+    ReadsOnly = 0,
+    /// 1: answer every request addressed to this servo (never broadcasts).
+    Always = 1,
+}
+
+/// Error of decoding a register access; the firmware answers it with error code 3.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum RegisterError {
+    /// No register has this number.
+    UnknownRegister(u8),
+    /// The request's length differs from the register's size.
+    WrongLength {
+        /// The register.
+        register: Register,
+        /// Its size.
+        expected: u8,
+        /// The request's length.
+        found: u8,
+    },
+    /// The register cannot be written (register 3).
+    ReadOnly(Register),
+    /// The value is outside the register's range, or a float is not finite.
+    OutOfRange(Register),
+}
+
+impl fmt::Display for RegisterError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::UnknownRegister(n) => write!(f, "unknown register {n}"),
+            Self::WrongLength {
+                register,
+                expected,
+                found,
+            } => write!(
+                f,
+                "register {} ({register:?}) has {expected} bytes, request has {found}",
+                *register as u8
+            ),
+            Self::ReadOnly(r) => write!(f, "register {} ({r:?}) is read-only", *r as u8),
+            Self::OutOfRange(r) => {
+                write!(f, "value out of range for register {} ({r:?})", *r as u8)
+            }
+        }
+    }
+}
+
+impl core::error::Error for RegisterError {}
+
+/// The typed value of one register.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RegisterValue {
+    /// Register 0: servo ID, 0..=253.
+    Id(u8),
+    /// Register 1: baud rate.
+    BaudRate(Baud),
+    /// Register 2: response mode.
+    ResponseMode(ResponseMode),
+    /// Register 3: present position, counts 0..=48496 (read-only).
+    PresentPosition(u16),
+    /// Register 4: target position, counts 6062..=42434.
+    TargetPosition(u16),
+    /// Register 5: motor enable.
+    MotorEnable(bool),
+    /// Register 6: motion profile.
+    Profile(ProfileKind),
+    /// Register 7: K_P (V/V, see [`crate::pid`]).
+    Kp(f32),
+    /// Register 8: K_I (1/s).
+    Ki(f32),
+    /// Register 9: K_D (s).
+    Kd(f32),
+    /// Register 10: current in A (read: measured, write: protection limit).
+    Current(f32),
+    /// Register 11: response delay in units of 10 µs.
+    ResponseDelay(u8),
+    /// Register 12: position samples per current sample, 1..=255.
+    MeasurementRatio(u8),
+}
+
+fn u8_of(data: &[u8]) -> u8 {
+    data.first().copied().unwrap_or(0)
+}
+
+fn u16_of(data: &[u8]) -> u16 {
+    match data {
+        [a, b, ..] => u16::from_le_bytes([*a, *b]),
+        _ => 0,
+    }
+}
+
+fn f32_of(data: &[u8]) -> f32 {
+    match data {
+        [a, b, c, d, ..] => f32::from_le_bytes([*a, *b, *c, *d]),
+        _ => 0.0,
+    }
+}
+
+impl RegisterValue {
+    /// The register this value belongs to.
+    pub const fn register(&self) -> Register {
+        match self {
+            Self::Id(_) => Register::Id,
+            Self::BaudRate(_) => Register::BaudRate,
+            Self::ResponseMode(_) => Register::ResponseMode,
+            Self::PresentPosition(_) => Register::PresentPosition,
+            Self::TargetPosition(_) => Register::TargetPosition,
+            Self::MotorEnable(_) => Register::MotorEnable,
+            Self::Profile(_) => Register::Profile,
+            Self::Kp(_) => Register::Kp,
+            Self::Ki(_) => Register::Ki,
+            Self::Kd(_) => Register::Kd,
+            Self::Current(_) => Register::Current,
+            Self::ResponseDelay(_) => Register::ResponseDelay,
+            Self::MeasurementRatio(_) => Register::MeasurementRatio,
+        }
+    }
+
+    /// The wire encoding (register size bytes, little-endian).
+    pub fn encode(&self) -> Payload {
+        match *self {
+            Self::Id(v) | Self::ResponseDelay(v) | Self::MeasurementRatio(v) => Payload::from_u8(v),
+            Self::BaudRate(b) => Payload::from_u8(b.code()),
+            Self::ResponseMode(m) => Payload::from_u8(m as u8),
+            Self::PresentPosition(v) | Self::TargetPosition(v) => Payload::from_u16(v),
+            Self::MotorEnable(on) => Payload::from_u8(u8::from(on)),
+            Self::Profile(p) => Payload::from_u8(p as u8),
+            Self::Kp(v) | Self::Ki(v) | Self::Kd(v) | Self::Current(v) => Payload::from_f32(v),
+        }
+    }
+
+    /// Decodes and validates a write request's data for register number `register`.
+    ///
+    /// # Errors
+    /// [`RegisterError::UnknownRegister`], [`RegisterError::ReadOnly`],
+    /// [`RegisterError::WrongLength`], [`RegisterError::OutOfRange`].
+    pub fn decode_write(register: u8, data: &[u8]) -> Result<Self, RegisterError> {
+        let reg = Register::from_u8(register).ok_or(RegisterError::UnknownRegister(register))?;
+        if !reg.is_writable() {
+            return Err(RegisterError::ReadOnly(reg));
+        }
+        check_len(reg, data.len())?;
+        let out = RegisterError::OutOfRange(reg);
+        let gain = |v: f32| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(v)
+            } else {
+                Err(out)
+            }
+        };
+        Ok(match reg {
+            Register::Id => match u8_of(data) {
+                id @ 0..=ID_MAX => Self::Id(id),
+                _ => return Err(out),
+            },
+            Register::BaudRate => Self::BaudRate(Baud::from_code(u8_of(data)).ok_or(out)?),
+            Register::ResponseMode => Self::ResponseMode(match u8_of(data) {
+                0 => ResponseMode::ReadsOnly,
+                1 => ResponseMode::Always,
+                _ => return Err(out),
+            }),
+            Register::PresentPosition => return Err(RegisterError::ReadOnly(reg)),
+            Register::TargetPosition => match u16_of(data) {
+                t @ TARGET_MIN..=TARGET_MAX => Self::TargetPosition(t),
+                _ => return Err(out),
+            },
+            Register::MotorEnable => Self::MotorEnable(match u8_of(data) {
+                0 => false,
+                1 => true,
+                _ => return Err(out),
+            }),
+            Register::Profile => Self::Profile(ProfileKind::from_u8(u8_of(data)).ok_or(out)?),
+            Register::Kp => Self::Kp(gain(f32_of(data))?),
+            Register::Ki => Self::Ki(gain(f32_of(data))?),
+            Register::Kd => Self::Kd(gain(f32_of(data))?),
+            Register::Current => match f32_of(data) {
+                v if v.is_finite() && v > 0.0 => Self::Current(v),
+                _ => return Err(out),
+            },
+            Register::ResponseDelay => Self::ResponseDelay(u8_of(data)),
+            Register::MeasurementRatio => match u8_of(data) {
+                0 => return Err(out),
+                r => Self::MeasurementRatio(r),
+            },
+        })
+    }
+
+    /// Decodes a read response's data for `register` (the host side). Values are checked
+    /// against what a servo can report: codes must be known, floats finite, positions in
+    /// 0..=48496.
+    ///
+    /// # Errors
+    /// [`RegisterError::WrongLength`], [`RegisterError::OutOfRange`].
+    pub fn decode_read(register: Register, data: &[u8]) -> Result<Self, RegisterError> {
+        check_len(register, data.len())?;
+        let out = RegisterError::OutOfRange(register);
+        let finite = |v: f32| if v.is_finite() { Ok(v) } else { Err(out) };
+        Ok(match register {
+            Register::Id => Self::Id(u8_of(data)),
+            Register::BaudRate => Self::BaudRate(Baud::from_code(u8_of(data)).ok_or(out)?),
+            Register::ResponseMode => Self::ResponseMode(match u8_of(data) {
+                0 => ResponseMode::ReadsOnly,
+                1 => ResponseMode::Always,
+                _ => return Err(out),
+            }),
+            Register::PresentPosition => match u16_of(data) {
+                p @ 0..=POSITION_MAX => Self::PresentPosition(p),
+                _ => return Err(out),
+            },
+            Register::TargetPosition => Self::TargetPosition(u16_of(data)),
+            Register::MotorEnable => Self::MotorEnable(match u8_of(data) {
+                0 => false,
+                1 => true,
+                _ => return Err(out),
+            }),
+            Register::Profile => Self::Profile(ProfileKind::from_u8(u8_of(data)).ok_or(out)?),
+            Register::Kp => Self::Kp(finite(f32_of(data))?),
+            Register::Ki => Self::Ki(finite(f32_of(data))?),
+            Register::Kd => Self::Kd(finite(f32_of(data))?),
+            Register::Current => Self::Current(finite(f32_of(data))?),
+            Register::ResponseDelay => Self::ResponseDelay(u8_of(data)),
+            Register::MeasurementRatio => Self::MeasurementRatio(u8_of(data)),
+        })
+    }
+}
+
+fn check_len(register: Register, len: usize) -> Result<(), RegisterError> {
+    let expected = register.size();
+    if len == usize::from(expected) {
+        Ok(())
+    } else {
+        Err(RegisterError::WrongLength {
+            register,
+            expected,
+            found: len.min(255) as u8,
+        })
+    }
+}

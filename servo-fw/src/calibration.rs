@@ -260,3 +260,107 @@ impl Calibration {
         p
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pts(x: [f64; 7], c: [f64; 7]) -> [CalibrationPoint; 7] {
+        core::array::from_fn(|j| CalibrationPoint {
+            angle_rad: x[j],
+            adc: c[j],
+        })
+    }
+
+    /// A non-linear potentiometer: ADC = 2048 + 720 (x - π) + 25 sin(2x), sampled unevenly.
+    fn measured() -> Calibration {
+        let x = [0.75, 1.5, 2.4, 3.1, 3.95, 4.8, 5.55];
+        let c = x.map(|x: f64| 2048.0 + 720.0 * (x - PI) + 25.0 * libm::sin(2.0 * x));
+        Calibration::new(pts(x, c)).unwrap()
+    }
+
+    #[test]
+    fn inverse_is_exact() {
+        let cal = measured();
+        let (lo, hi) = cal.domain();
+        assert!(lo <= 0.75 && hi >= 5.55);
+        let mut p = lo;
+        while p <= hi {
+            let adc = cal.angle_to_adc(p);
+            let back = cal.adc_to_angle(adc);
+            assert!((back - p).abs() < 1e-9, "p {p} adc {adc} back {back}");
+            p += 0.01;
+        }
+    }
+
+    #[test]
+    fn clamps_outside_domain() {
+        let cal = Calibration::nominal();
+        assert_eq!(cal.domain(), (0.0, TAU));
+        assert!((cal.adc_to_angle(-1e6) - 0.0).abs() < 1e-12);
+        assert!((cal.adc_to_angle(1e6) - TAU).abs() < 1e-12);
+        assert_eq!(cal.adc_to_angle(f64::NAN), 0.0);
+        assert_eq!(cal.angle_to_adc(-3.0), cal.angle_to_adc(0.0));
+        assert_eq!(cal.angle_to_adc(f64::NAN), cal.angle_to_adc(0.0));
+        // Nominal: 0 counts at 30°, 4095 at 330°.
+        assert!((cal.angle_to_adc(PI / 6.0)).abs() < 1e-9);
+        assert!((cal.angle_to_adc(11.0 * PI / 6.0) - 4095.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn decreasing_potentiometer() {
+        let x = [0.8, 1.6, 2.4, 3.2, 4.0, 4.8, 5.6];
+        let c = x.map(|x: f64| 4000.0 - 700.0 * x + 10.0 * libm::cos(x));
+        let cal = Calibration::new(pts(x, c)).unwrap();
+        assert!(!cal.is_increasing());
+        for p in [0.9, 2.0, 3.3, 5.5] {
+            assert!((cal.adc_to_angle(cal.angle_to_adc(p)) - p).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn unsorted_points_are_sorted() {
+        let x = [0.75, 1.5, 2.4, 3.1, 3.95, 4.8, 5.55];
+        let c = x.map(|x: f64| 100.0 + 700.0 * x);
+        let mut p = pts(x, c);
+        p.swap(0, 6);
+        p.swap(2, 4);
+        let cal = Calibration::new(p).unwrap();
+        assert_eq!(cal.spline().knots(), &x);
+    }
+
+    #[test]
+    fn end_piece_turning_back_limits_the_domain() {
+        // Saturating at the top: the last piece's extrapolation turns back above 5.5 rad.
+        let x = [0.8, 1.6, 2.4, 3.2, 4.0, 4.8, 5.5];
+        let c = [300.0, 900.0, 1500.0, 2100.0, 2650.0, 3050.0, 3200.0];
+        let cal = Calibration::new(pts(x, c)).unwrap();
+        let (_, hi) = cal.domain();
+        assert!(hi > 5.5 && hi < TAU, "hi {hi}");
+        assert!(cal.spline().derivative(hi).abs() < 1e-6);
+        // Beyond hi the set point stays at the top, it does not come back down.
+        assert_eq!(cal.angle_to_adc(6.2), cal.angle_to_adc(hi));
+        assert!((cal.adc_to_angle(5000.0) - hi).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rejects_non_monotonic_and_bad_points() {
+        let x = [0.8, 1.6, 2.4, 3.2, 4.0, 4.8, 5.6];
+        let c = [300.0, 900.0, 800.0, 2100.0, 2700.0, 3300.0, 3900.0];
+        assert!(matches!(
+            Calibration::new(pts(x, c)),
+            Err(CalibrationError::NotMonotonic(_))
+        ));
+        let flat = [1000.0; 7];
+        assert!(matches!(
+            Calibration::new(pts(x, flat)),
+            Err(CalibrationError::NotMonotonic(_))
+        ));
+        let mut bad = x;
+        bad[2] = f64::NAN;
+        assert!(matches!(
+            Calibration::new(pts(bad, c)),
+            Err(CalibrationError::Spline(_))
+        ));
+    }
+}

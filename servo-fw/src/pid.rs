@@ -173,3 +173,114 @@ impl Pid {
         (p + self.integral_v + d).clamp(-lim, lim)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn proportional_response_matches_thesis_scale() {
+        let mut pid = Pid::new(PidGains::THESIS, T_CYCLE_S, 6.0);
+        // 1.0 V of potentiometer error (about 90°) asks 4 V plus a negligible I term.
+        let u = pid.step(1.0);
+        assert!((u - 4.0).abs() < 1e-3, "{u}");
+        // Large errors saturate at the supply.
+        assert_eq!(pid.step(3.0), 6.0);
+        assert_eq!(pid.step(-3.0), -6.0);
+    }
+
+    #[test]
+    fn derivative_and_integral_terms() {
+        let g = PidGains {
+            kp: 0.0,
+            ki: 2.0,
+            kd: 0.01,
+        };
+        let mut pid = Pid::new(g, 0.002, 6.0);
+        assert_eq!(pid.step(0.0), 0.0); // first step: no derivative
+        let u = pid.step(0.1); // D = 0.01 * 0.1 / 0.002 = 0.5, I = 2 * 0.1 * 0.002
+        assert!((u - (0.5 + 0.0004)).abs() < 1e-6, "{u}");
+        let u = pid.step(0.1); // D = 0, I accumulates
+        assert!((u - 0.0008).abs() < 1e-6, "{u}");
+    }
+
+    #[test]
+    fn anti_windup() {
+        let g = PidGains {
+            kp: 4.0,
+            ki: 50.0,
+            kd: 0.0,
+        };
+        let mut pid = Pid::new(g, T_CYCLE_S, 6.0);
+        for _ in 0..10_000 {
+            assert_eq!(pid.step(2.0), 6.0);
+        }
+        // Saturated all along with a same-sign error: the integral did not wind up ...
+        assert!(pid.integral_v() < 0.25, "{}", pid.integral_v());
+        // ... so the output leaves saturation as soon as the error reverses.
+        assert!(pid.step(-0.1) < 0.0);
+        // And it is bounded by the supply even when it can grow.
+        let mut pid = Pid::new(
+            PidGains {
+                kp: 0.0,
+                ki: 1e6,
+                kd: 0.0,
+            },
+            T_CYCLE_S,
+            6.0,
+        );
+        for _ in 0..100 {
+            pid.step(1.0);
+        }
+        assert!(pid.integral_v() <= 6.0);
+    }
+
+    #[test]
+    fn never_nan() {
+        let huge = PidGains {
+            kp: f32::MAX,
+            ki: f32::MAX,
+            kd: f32::MAX,
+        };
+        let mut pid = Pid::new(huge, T_CYCLE_S, 6.0);
+        for e in [1.0, -1.0, f32::NAN, f32::INFINITY, 0.0, 1e30, -1e30] {
+            let u = pid.step(e);
+            assert!(u.is_finite() && u.abs() <= 6.0, "{e} -> {u}");
+        }
+        let mut bad = Pid::new(
+            PidGains {
+                kp: f32::NAN,
+                ki: -1.0,
+                kd: 0.0,
+            },
+            f32::NAN,
+            -6.0,
+        );
+        assert_eq!(bad.gains(), PidGains::THESIS);
+        assert_eq!(bad.dt_s(), T_CYCLE_S);
+        assert_eq!(bad.step(1.0), 0.0);
+        assert!(!bad.set_gains(PidGains {
+            kp: -1.0,
+            ki: 0.0,
+            kd: 0.0
+        }));
+    }
+
+    #[test]
+    fn reset_clears_memory() {
+        let mut pid = Pid::new(
+            PidGains {
+                kp: 1.0,
+                ki: 10.0,
+                kd: 1.0,
+            },
+            0.01,
+            6.0,
+        );
+        pid.step(0.5);
+        pid.step(0.5);
+        pid.reset();
+        assert_eq!(pid.integral_v(), 0.0);
+        assert!((pid.step(0.5) - (0.5 + 0.05)).abs() < 1e-6);
+    }
+}

@@ -157,3 +157,98 @@ impl Move {
         c1 + t_s * (2.0 * c2 + 3.0 * t_s * c3)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const X0: f32 = 1.2;
+    const X1: f32 = 2.9;
+    const T: f32 = 0.25;
+
+    fn close(a: f32, b: f32) -> bool {
+        (a - b).abs() <= 1e-5 * (1.0 + a.abs().max(b.abs()))
+    }
+
+    #[test]
+    fn linear_boundary_conditions() {
+        let m = Move::new(ProfileKind::Linear, X0, X1, T);
+        assert!(close(m.position(0.0), X0) && close(m.position(T), X1));
+        let c1 = (X1 - X0) / T; // eq. 2.4
+        assert!(close(m.velocity(0.0), c1) && close(m.velocity(T), c1));
+        assert!(close(m.position(T / 2.0), (X0 + X1) / 2.0));
+    }
+
+    #[test]
+    fn quadratic_boundary_conditions() {
+        let m = Move::new(ProfileKind::Quadratic, X0, X1, T);
+        assert!(close(m.position(0.0), X0) && close(m.position(T), X1));
+        assert!(m.velocity(T).abs() < 1e-4, "p'(T) = 0 (eq. 2.6)");
+        let [c1, c2, c3] = m.coefficients();
+        assert!(close(c2, (X0 - X1) / (T * T)) && close(c1, -2.0 * c2 * T) && c3 == 0.0);
+        assert!(close(m.velocity(0.0), 2.0 * (X1 - X0) / T));
+    }
+
+    #[test]
+    fn cubic_boundary_conditions() {
+        let m = Move::new(ProfileKind::Cubic, X0, X1, T);
+        assert!(close(m.position(0.0), X0) && close(m.position(T), X1));
+        assert!(m.velocity(0.0).abs() < 1e-4, "p'(0) = 0 (eq. 2.10)");
+        assert!(m.velocity(T).abs() < 1e-4, "p'(T) = 0");
+        let [c1, c2, c3] = m.coefficients();
+        assert!(c1 == 0.0 && close(c3, 2.0 * (X0 - X1) / (T * T * T)) && close(c2, -1.5 * T * c3));
+        assert!(
+            close(m.position(T / 2.0), (X0 + X1) / 2.0),
+            "symmetric about the middle"
+        );
+        assert!(
+            close(m.velocity(T / 2.0), 1.5 * (X1 - X0) / T),
+            "peak speed 1.5 x mean"
+        );
+    }
+
+    #[test]
+    fn holds_outside_the_move_and_is_monotonic() {
+        for kind in [
+            ProfileKind::Linear,
+            ProfileKind::Quadratic,
+            ProfileKind::Cubic,
+        ] {
+            let m = Move::new(kind, X1, X0, T); // downwards
+            assert_eq!(m.position(-1.0), X1);
+            assert_eq!(m.position(T + 1.0), X0);
+            assert_eq!(m.position(f32::NAN), X0);
+            assert!(m.is_finished(T) && !m.is_finished(0.0));
+            let mut last = m.position(0.0);
+            for i in 1..=100 {
+                let p = m.position(T * i as f32 / 100.0);
+                assert!(p <= last + 1e-6, "{kind:?} monotonic");
+                last = p;
+            }
+        }
+    }
+
+    #[test]
+    fn degenerate_inputs_hold() {
+        for t in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+            let m = Move::new(ProfileKind::Cubic, X0, X1, t);
+            assert_eq!(m.position(0.0), X1);
+        }
+        assert_eq!(
+            Move::new(ProfileKind::Linear, f32::NAN, X1, T).position(0.0),
+            X1
+        );
+        assert_eq!(
+            Move::new(ProfileKind::Linear, X0, f32::NAN, T).position(T),
+            X0
+        );
+        assert_eq!(
+            Move::new(ProfileKind::Linear, f32::NAN, f32::NAN, T).position(0.0),
+            0.0
+        );
+        // Coefficients that overflow f32 (tiny T) fall back to a hold at the target.
+        let m = Move::new(ProfileKind::Cubic, -3e38, 3e38, 1e-30);
+        assert!(m.position(0.0).is_finite());
+        assert_eq!(ProfileKind::from_u8(3), None);
+    }
+}

@@ -1099,3 +1099,429 @@ impl Receiver {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Golden frames written by hand from ARCHITECTURE.md section 6; the CRCs were computed
+    /// with an independent bitwise CRC-16/UMTS in Python (poly 0x8005, init 0, which gives
+    /// 0xFEE8 for "123456789").
+    const WRITE_TARGET_24248_TO_5: [u8; 12] = [
+        0xF8, 0xF0, 0x08, 0x00, 0x05, 0x01, 0x02, 0x04, 0xB8, 0x5E, 0x79, 0x2F,
+    ];
+    const READ_POSITION_OF_5: [u8; 10] =
+        [0xF8, 0xF0, 0x08, 0x00, 0x05, 0x00, 0x02, 0x03, 0x32, 0xF5];
+    const RESPONSE_POSITION_24248_FROM_5: [u8; 11] = [
+        0xF8, 0xF0, 0x08, 0x00, 0x05, 0x00, 0x04, 0xB8, 0x5E, 0x8B, 0x2B,
+    ];
+    const RESPONSE_ACK_FROM_5: [u8; 9] = [0xF8, 0xF0, 0x08, 0x00, 0x05, 0x00, 0x02, 0xF4, 0x74];
+    const RESPONSE_CRC_ERROR_FROM_5: [u8; 9] =
+        [0xF8, 0xF0, 0x08, 0x00, 0x05, 0x01, 0x02, 0xF7, 0xF2];
+    const BROADCAST_MOTOR_ON: [u8; 11] = [
+        0xF8, 0xF0, 0x08, 0x00, 0xFE, 0x01, 0x01, 0x05, 0x01, 0xCF, 0x99,
+    ];
+    const WRITE_KP_4_TO_7: [u8; 14] = [
+        0xF8, 0xF0, 0x08, 0x00, 0x07, 0x01, 0x04, 0x07, 0x00, 0x00, 0x80, 0x40, 0xB0, 0xB6,
+    ];
+    const RESPONSE_CURRENT_1_25_FROM_3_PROTECTION: [u8; 13] = [
+        0xF8, 0xF0, 0x08, 0x00, 0x03, 0x02, 0x06, 0x00, 0x00, 0xA0, 0x3F, 0x8F, 0x2B,
+    ];
+
+    fn emit_req(r: &Request) -> ([u8; MAX_FRAME_LEN], usize) {
+        let mut buf = [0; MAX_FRAME_LEN];
+        let n = r.emit(&mut buf).unwrap();
+        (buf, n)
+    }
+
+    fn emit_resp(r: &Response) -> ([u8; MAX_FRAME_LEN], usize) {
+        let mut buf = [0; MAX_FRAME_LEN];
+        let n = r.emit(&mut buf).unwrap();
+        (buf, n)
+    }
+
+    #[test]
+    fn crc_check_value() {
+        assert_eq!(crc16(b"123456789"), 0xFEE8);
+    }
+
+    #[test]
+    fn golden_requests_emit() {
+        let (b, n) = emit_req(&Request::write(5, 4, Payload::from_u16(24248)));
+        assert_eq!(n, 12, "a target write is 12 bytes");
+        assert_eq!(&b[..n], &WRITE_TARGET_24248_TO_5);
+        let (b, n) = emit_req(&Request::read(5, 3, 2));
+        assert_eq!(&b[..n], &READ_POSITION_OF_5);
+        let (b, n) = emit_req(&Request::write(BROADCAST_ID, 5, Payload::from_u8(1)));
+        assert_eq!(&b[..n], &BROADCAST_MOTOR_ON);
+        let (b, n) = emit_req(&Request::write(7, 7, Payload::from_f32(4.0)));
+        assert_eq!(&b[..n], &WRITE_KP_4_TO_7);
+    }
+
+    #[test]
+    fn golden_responses_emit() {
+        let r = Response {
+            id: 5,
+            error: ErrorCode::None,
+            data: Payload::from_u16(24248),
+        };
+        let (b, n) = emit_resp(&r);
+        assert_eq!(&b[..n], &RESPONSE_POSITION_24248_FROM_5);
+        let r = Response {
+            id: 5,
+            error: ErrorCode::None,
+            data: Payload::EMPTY,
+        };
+        let (b, n) = emit_resp(&r);
+        assert_eq!(&b[..n], &RESPONSE_ACK_FROM_5);
+        let r = Response {
+            id: 5,
+            error: ErrorCode::Crc,
+            data: Payload::EMPTY,
+        };
+        let (b, n) = emit_resp(&r);
+        assert_eq!(&b[..n], &RESPONSE_CRC_ERROR_FROM_5);
+        let r = Response {
+            id: 3,
+            error: ErrorCode::Protection,
+            data: Payload::from_f32(1.25),
+        };
+        let (b, n) = emit_resp(&r);
+        assert_eq!(&b[..n], &RESPONSE_CURRENT_1_25_FROM_3_PROTECTION);
+    }
+
+    #[test]
+    fn golden_frames_parse() {
+        let r = Request::parse_bytes(&WRITE_TARGET_24248_TO_5).unwrap();
+        assert_eq!(r, Request::write(5, 4, Payload::from_u16(24248)));
+        let f = RequestFrame::new_checked(&WRITE_TARGET_24248_TO_5[..]).unwrap();
+        assert_eq!(
+            (f.id(), f.access(), f.length(), f.register()),
+            (5, Some(Access::Write), 2, 4)
+        );
+        assert_eq!(f.data(), &[0xB8, 0x5E]);
+        assert_eq!(f.crc(), 0x2F79);
+        let r = Request::parse_bytes(&READ_POSITION_OF_5).unwrap();
+        assert_eq!(r, Request::read(5, 3, 2));
+        let r = Response::parse_bytes(&RESPONSE_POSITION_24248_FROM_5).unwrap();
+        assert_eq!(r.data.as_slice(), &24248u16.to_le_bytes());
+        let r = Response::parse_bytes(&RESPONSE_CURRENT_1_25_FROM_3_PROTECTION).unwrap();
+        assert_eq!((r.id, r.error), (3, ErrorCode::Protection));
+        assert_eq!(r.data.as_slice(), &1.25f32.to_le_bytes());
+    }
+
+    #[test]
+    fn parse_errors() {
+        let mut bad = WRITE_TARGET_24248_TO_5;
+        bad[9] ^= 0x01;
+        assert!(matches!(
+            Request::parse_bytes(&bad),
+            Err(ParseError::Crc { .. })
+        ));
+        assert_eq!(Request::parse_bytes(&bad[..11]), Err(ParseError::Truncated));
+        assert_eq!(Request::parse_bytes(&bad[..3]), Err(ParseError::Truncated));
+        let mut hdr = READ_POSITION_OF_5;
+        hdr[2] = 0x09;
+        assert_eq!(Request::parse_bytes(&hdr), Err(ParseError::BadHeader));
+        let mut acc = READ_POSITION_OF_5;
+        acc[5] = 2;
+        assert_eq!(Request::parse_bytes(&acc), Err(ParseError::BadAccess(2)));
+        let mut len = READ_POSITION_OF_5;
+        len[6] = 5;
+        assert_eq!(Request::parse_bytes(&len), Err(ParseError::BadLength(5)));
+        let mut len = RESPONSE_ACK_FROM_5;
+        len[6] = 1;
+        assert_eq!(Response::parse_bytes(&len), Err(ParseError::BadLength(1)));
+        let mut code = RESPONSE_ACK_FROM_5;
+        code[5] = 4;
+        assert_eq!(
+            Response::parse_bytes(&code),
+            Err(ParseError::BadErrorCode(4))
+        );
+        // A longer buffer is fine (smoltcp style); the frame ends where its length says.
+        let mut long = [0u8; 14];
+        long[..10].copy_from_slice(&READ_POSITION_OF_5);
+        assert_eq!(Request::parse_bytes(&long).unwrap(), Request::read(5, 3, 2));
+    }
+
+    #[test]
+    fn emit_errors() {
+        let mut small = [0u8; 11];
+        let r = Request::write(1, 4, Payload::from_u16(7000));
+        assert_eq!(
+            r.emit(&mut small),
+            Err(EmitError::BufferTooSmall {
+                needed: 12,
+                available: 11
+            })
+        );
+        let mut buf = [0u8; 14];
+        assert_eq!(
+            Request::read(1, 3, 5).emit(&mut buf),
+            Err(EmitError::ReadTooLong(5))
+        );
+        assert!(Payload::new(&[1, 2, 3, 4, 5]).is_none());
+    }
+
+    #[test]
+    fn unchecked_accessors_never_panic() {
+        let f = RequestFrame::new_unchecked(&[0xF8u8][..]);
+        assert_eq!((f.id(), f.length(), f.register(), f.crc()), (0, 0, 0, 0));
+        assert!(f.data().is_empty());
+        assert!(f.check_crc().is_err());
+        let g = ResponseFrame::new_unchecked(&[][..]);
+        assert_eq!((g.id(), g.error_byte(), g.crc()), (0, 0, 0));
+        assert!(g.data().is_empty());
+        let mut empty: [u8; 0] = [];
+        let mut m = RequestFrame::new_unchecked(&mut empty[..]);
+        m.set_header();
+        m.set_id(3);
+        m.fill_crc();
+        assert!(m.data_mut().is_empty());
+    }
+
+    fn feed(rx: &mut Receiver, bytes: &[u8], out: &mut std::vec::Vec<std::vec::Vec<u8>>) {
+        for &b in bytes {
+            if let Some(f) = rx.push(b) {
+                out.push(f.to_vec());
+            }
+        }
+    }
+
+    fn check_accounting(rx: &Receiver) {
+        let c = rx.counters();
+        assert_eq!(
+            c.bytes,
+            c.frame_bytes + c.dropped() + rx.buffered() as u64,
+            "{c:?}"
+        );
+    }
+
+    #[test]
+    fn receiver_yields_back_to_back_frames() {
+        let mut rx = Receiver::new(Direction::Requests);
+        let mut out = std::vec::Vec::new();
+        feed(&mut rx, &WRITE_TARGET_24248_TO_5, &mut out);
+        feed(&mut rx, &READ_POSITION_OF_5, &mut out);
+        feed(&mut rx, &WRITE_KP_4_TO_7, &mut out);
+        assert_eq!(
+            out,
+            [
+                &WRITE_TARGET_24248_TO_5[..],
+                &READ_POSITION_OF_5,
+                &WRITE_KP_4_TO_7
+            ]
+        );
+        assert_eq!(rx.counters().dropped(), 0);
+        check_accounting(&rx);
+    }
+
+    #[test]
+    fn receiver_resyncs_after_garbage_and_partial_frames() {
+        let mut rx = Receiver::new(Direction::Requests);
+        let mut out = std::vec::Vec::new();
+        feed(&mut rx, &[0x00, 0xF8, 0x13, 0xF8, 0xF0], &mut out);
+        // Truncated frame: header, ID, access, length 2 ... then the next frame starts.
+        feed(&mut rx, &WRITE_TARGET_24248_TO_5[..9], &mut out);
+        feed(&mut rx, &READ_POSITION_OF_5, &mut out);
+        feed(&mut rx, &[0xF8, 0xF0, 0x08, 0x00, 0x05, 0x07], &mut out); // bad access byte
+        feed(&mut rx, &WRITE_TARGET_24248_TO_5, &mut out);
+        assert_eq!(out, [&READ_POSITION_OF_5[..], &WRITE_TARGET_24248_TO_5]);
+        let c = rx.counters();
+        assert!(
+            c.garbage > 0 && c.bad_access == 1 && c.crc_errors >= 1,
+            "{c:?}"
+        );
+        check_accounting(&rx);
+    }
+
+    #[test]
+    fn receiver_false_header_inside_float_data() {
+        // A K_P write whose float is the header pattern, received out of sync (its first byte
+        // lost): the false header in the data must not hide the next frame.
+        let mut kp = [0u8; 14];
+        let n = Request::write(7, 7, Payload::new(&HEADER).unwrap())
+            .emit(&mut kp)
+            .unwrap();
+        let mut rx = Receiver::new(Direction::Requests);
+        let mut out = std::vec::Vec::new();
+        feed(&mut rx, &kp[1..n], &mut out);
+        feed(&mut rx, &READ_POSITION_OF_5, &mut out);
+        assert_eq!(out, [&READ_POSITION_OF_5[..]]);
+        // In sync, the same frame is one good frame.
+        let mut rx = Receiver::new(Direction::Requests);
+        let mut out = std::vec::Vec::new();
+        feed(&mut rx, &kp[..n], &mut out);
+        assert_eq!(out, [&kp[..n]]);
+        check_accounting(&rx);
+    }
+
+    #[test]
+    fn receiver_reports_crc_mismatch_fields() {
+        let mut rx = Receiver::new(Direction::Requests);
+        let mut bad = READ_POSITION_OF_5;
+        bad[8] ^= 0xFF;
+        let mut seen = None;
+        for &b in &bad {
+            assert!(rx.push(b).is_none());
+            seen = seen.or(rx.last_crc_mismatch());
+        }
+        assert_eq!(
+            seen,
+            Some(CrcMismatch {
+                id: 5,
+                kind: 0,
+                length: 2,
+                register: 3
+            })
+        );
+        assert_eq!(rx.counters().crc_errors, 1);
+    }
+
+    #[test]
+    fn response_receiver() {
+        let mut rx = Receiver::new(Direction::Responses);
+        let mut out = std::vec::Vec::new();
+        feed(
+            &mut rx,
+            &[0x55, 0xF8, 0xF0, 0x08, 0x00, 0x05, 0x09],
+            &mut out,
+        ); // bad error code
+        feed(&mut rx, &RESPONSE_POSITION_24248_FROM_5, &mut out);
+        feed(
+            &mut rx,
+            &[0xF8, 0xF0, 0x08, 0x00, 0x05, 0x00, 0x07],
+            &mut out,
+        ); // bad length
+        feed(&mut rx, &RESPONSE_ACK_FROM_5, &mut out);
+        assert_eq!(
+            out,
+            [&RESPONSE_POSITION_24248_FROM_5[..], &RESPONSE_ACK_FROM_5]
+        );
+        let c = rx.counters();
+        assert_eq!((c.bad_error_code, c.bad_length), (1, 1));
+        check_accounting(&rx);
+        rx.push(0xF8);
+        rx.reset();
+        assert_eq!(rx.buffered(), 0);
+        check_accounting(&rx);
+    }
+
+    #[test]
+    fn frame_times() {
+        assert_eq!(frame_time_us(12, 1_000_000), 120);
+        assert_eq!(frame_time_us(1, 9_600), 1042);
+        assert_eq!(frame_time_us(3, 0), 30_000_000);
+    }
+
+    fn arb_request() -> impl Strategy<Value = Request> {
+        (
+            any::<u8>(),
+            any::<u8>(),
+            prop::option::of(prop::collection::vec(any::<u8>(), 0..=4)),
+            0u8..=4,
+        )
+            .prop_map(|(id, register, data, len)| match data {
+                Some(d) => Request::write(id, register, Payload::new(&d).unwrap()),
+                None => Request::read(id, register, len),
+            })
+    }
+
+    fn arb_response() -> impl Strategy<Value = Response> {
+        (
+            any::<u8>(),
+            0u8..=3,
+            prop::collection::vec(any::<u8>(), 0..=4),
+        )
+            .prop_map(|(id, e, d)| Response {
+                id,
+                error: ErrorCode::from_u8(e).unwrap(),
+                data: Payload::new(&d).unwrap(),
+            })
+    }
+
+    proptest! {
+        #[test]
+        fn request_roundtrip(r in arb_request()) {
+            let (b, n) = emit_req(&r);
+            prop_assert_eq!(n, r.buffer_len());
+            prop_assert_eq!(Request::parse_bytes(&b[..n]), Ok(r));
+        }
+
+        #[test]
+        fn response_roundtrip(r in arb_response()) {
+            let (b, n) = emit_resp(&r);
+            prop_assert_eq!(n, r.buffer_len());
+            prop_assert_eq!(Response::parse_bytes(&b[..n]), Ok(r));
+        }
+
+        #[test]
+        fn parsers_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..32)) {
+            let _ = Request::parse_bytes(&bytes);
+            let _ = Response::parse_bytes(&bytes);
+            let f = RequestFrame::new_unchecked(&bytes[..]);
+            let _ = (f.id(), f.data(), f.crc(), f.check_crc());
+            let g = ResponseFrame::new_unchecked(&bytes[..]);
+            let _ = (g.id(), g.data(), g.crc(), g.check_crc());
+        }
+
+        /// Random bytes: no panic, every byte accounted for, every yielded frame valid.
+        #[test]
+        fn receiver_random_bytes(bytes in prop::collection::vec(any::<u8>(), 0..512), requests in any::<bool>()) {
+            let dir = if requests { Direction::Requests } else { Direction::Responses };
+            let mut rx = Receiver::new(dir);
+            for &b in &bytes {
+                if let Some(f) = rx.push(b) {
+                    let ok = match dir {
+                        Direction::Requests => Request::parse_bytes(f).is_ok(),
+                        Direction::Responses => Response::parse_bytes(f).is_ok(),
+                    };
+                    prop_assert!(ok);
+                }
+                let c = rx.counters();
+                prop_assert_eq!(c.bytes, c.frame_bytes + c.dropped() + rx.buffered() as u64);
+                prop_assert!(rx.buffered() < MAX_FRAME_LEN);
+            }
+        }
+
+        /// Valid frames separated by arbitrary garbage (including header fragments) are all
+        /// recovered, in order.
+        #[test]
+        fn receiver_recovers_every_frame(
+            parts in prop::collection::vec((arb_request(), prop::collection::vec(
+                prop_oneof![any::<u8>(), Just(0xF8u8), Just(0xF0), Just(0x08), Just(0x00), Just(0x01)], 0..20)), 1..12),
+        ) {
+            let mut rx = Receiver::new(Direction::Requests);
+            let mut out = std::vec::Vec::new();
+            let mut want = std::vec::Vec::new();
+            for (req, garbage) in &parts {
+                feed(&mut rx, garbage, &mut out);
+                let (b, n) = emit_req(req);
+                feed(&mut rx, &b[..n], &mut out);
+                want.push(b[..n].to_vec());
+            }
+            // Garbage might (very rarely) form a valid frame itself: the wanted frames must
+            // be a subsequence of what came out.
+            let mut it = out.iter();
+            for w in &want {
+                prop_assert!(it.any(|o| o == w), "lost frame {:02X?}; got {:02X?}", w, out);
+            }
+        }
+
+        /// A single flipped bit makes the frame fail (CRC-16 detects every 1-bit error) and
+        /// the next frame still arrives.
+        #[test]
+        fn receiver_rejects_bit_errors(r in arb_request(), bit in 0usize..112) {
+            let (mut b, n) = emit_req(&r);
+            let bit = bit % (n * 8);
+            b[bit / 8] ^= 1 << (bit % 8);
+            let mut rx = Receiver::new(Direction::Requests);
+            let mut out = std::vec::Vec::new();
+            feed(&mut rx, &b[..n], &mut out);
+            feed(&mut rx, &READ_POSITION_OF_5, &mut out);
+            prop_assert!(!out.iter().any(|o| o.len() == n && o[..] == b[..n]));
+            prop_assert_eq!(out.last().map(|v| &v[..]), Some(&READ_POSITION_OF_5[..]));
+        }
+    }
+}

@@ -444,3 +444,120 @@ fn check_len(register: Register, len: usize) -> Result<(), RegisterError> {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn w(reg: u8, data: &[u8]) -> Result<RegisterValue, RegisterError> {
+        RegisterValue::decode_write(reg, data)
+    }
+
+    #[test]
+    fn sizes_and_access() {
+        let sizes: std::vec::Vec<u8> = Register::ALL.iter().map(|r| r.size()).collect();
+        assert_eq!(sizes, [1, 1, 1, 2, 2, 1, 1, 4, 4, 4, 4, 1, 1]);
+        for (n, r) in Register::ALL.iter().enumerate() {
+            assert_eq!(Register::from_u8(n as u8), Some(*r));
+            assert_eq!(r.is_writable(), *r != Register::PresentPosition);
+            assert_eq!(r.is_persistent(), n < 2);
+        }
+        assert_eq!(Register::from_u8(13), None);
+    }
+
+    #[test]
+    fn write_rules() {
+        use RegisterError::*;
+        assert_eq!(w(13, &[0]), Err(UnknownRegister(13)));
+        assert_eq!(w(3, &[0, 0]), Err(ReadOnly(Register::PresentPosition)));
+        assert_eq!(
+            w(4, &[0x10]),
+            Err(WrongLength {
+                register: Register::TargetPosition,
+                expected: 2,
+                found: 1
+            })
+        );
+        assert_eq!(w(0, &[253]), Ok(RegisterValue::Id(253)));
+        assert_eq!(w(0, &[0xFE]), Err(OutOfRange(Register::Id)));
+        assert_eq!(w(1, &[4]), Ok(RegisterValue::BaudRate(Baud::B115200)));
+        assert_eq!(w(1, &[5]), Err(OutOfRange(Register::BaudRate)));
+        assert_eq!(w(2, &[2]), Err(OutOfRange(Register::ResponseMode)));
+        assert_eq!(
+            w(4, &TARGET_MIN.to_le_bytes()),
+            Ok(RegisterValue::TargetPosition(6062))
+        );
+        assert_eq!(
+            w(4, &TARGET_MAX.to_le_bytes()),
+            Ok(RegisterValue::TargetPosition(42434))
+        );
+        assert_eq!(
+            w(4, &6061u16.to_le_bytes()),
+            Err(OutOfRange(Register::TargetPosition))
+        );
+        assert_eq!(
+            w(4, &42435u16.to_le_bytes()),
+            Err(OutOfRange(Register::TargetPosition))
+        );
+        assert_eq!(w(5, &[2]), Err(OutOfRange(Register::MotorEnable)));
+        assert_eq!(w(6, &[2]), Ok(RegisterValue::Profile(ProfileKind::Cubic)));
+        assert_eq!(w(6, &[3]), Err(OutOfRange(Register::Profile)));
+        assert_eq!(w(7, &0.0f32.to_le_bytes()), Ok(RegisterValue::Kp(0.0)));
+        for bad in [-0.5f32, f32::NAN, f32::INFINITY] {
+            assert_eq!(w(8, &bad.to_le_bytes()), Err(OutOfRange(Register::Ki)));
+        }
+        assert_eq!(
+            w(10, &0.0f32.to_le_bytes()),
+            Err(OutOfRange(Register::Current))
+        );
+        assert_eq!(
+            w(10, &1.5f32.to_le_bytes()),
+            Ok(RegisterValue::Current(1.5))
+        );
+        assert_eq!(w(11, &[255]), Ok(RegisterValue::ResponseDelay(255)));
+        assert_eq!(w(12, &[0]), Err(OutOfRange(Register::MeasurementRatio)));
+    }
+
+    #[test]
+    fn encode_decode_roundtrip() {
+        let values = [
+            RegisterValue::Id(7),
+            RegisterValue::BaudRate(Baud::B1M),
+            RegisterValue::ResponseMode(ResponseMode::Always),
+            RegisterValue::PresentPosition(48496),
+            RegisterValue::TargetPosition(24248),
+            RegisterValue::MotorEnable(true),
+            RegisterValue::Profile(ProfileKind::Quadratic),
+            RegisterValue::Kp(4.0),
+            RegisterValue::Ki(1e-4),
+            RegisterValue::Kd(0.01),
+            RegisterValue::Current(-0.75),
+            RegisterValue::ResponseDelay(20),
+            RegisterValue::MeasurementRatio(50),
+        ];
+        for v in values {
+            let p = v.encode();
+            assert_eq!(p.len(), usize::from(v.register().size()));
+            assert_eq!(
+                RegisterValue::decode_read(v.register(), p.as_slice()),
+                Ok(v)
+            );
+        }
+        assert!(
+            RegisterValue::decode_read(Register::PresentPosition, &48497u16.to_le_bytes()).is_err()
+        );
+        assert!(RegisterValue::decode_read(Register::Current, &f32::NAN.to_le_bytes()).is_err());
+    }
+
+    #[test]
+    fn angle_conversions() {
+        assert_eq!(rad_to_counts(counts_to_rad(TARGET_MIN)), TARGET_MIN);
+        assert_eq!(rad_to_counts(core::f64::consts::PI), 24248);
+        assert_eq!(rad_to_counts(-1.0), 0);
+        assert_eq!(rad_to_counts(100.0), POSITION_MAX);
+        assert_eq!(rad_to_counts(f64::NAN), 0);
+        assert!((counts_to_rad(TARGET_MAX) - 315f64.to_radians()).abs() < 1e-12);
+        assert_eq!(Baud::B1M.frame_time_us(12), 120);
+        assert_eq!(Baud::from_code(4).map(Baud::bits_per_second), Some(115_200));
+    }
+}

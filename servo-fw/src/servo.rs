@@ -420,6 +420,11 @@ impl<S: Storage> Servo<S> {
     ) -> f32 {
         self.apply_baud_switch(now_us);
         self.counters.control_steps += 1;
+        if self.last_adc.is_none() && !self.target_written {
+            // Until a target is written, register 4 reads where the servo stands.
+            let here = self.calibration.adc_to_angle(f64::from(adc_position));
+            self.target_counts = rad_to_counts(here);
+        }
         self.last_adc = Some(adc_position);
         let due = self.steps_until_current == 0;
         self.steps_until_current = if due {

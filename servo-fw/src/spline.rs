@@ -216,3 +216,117 @@ fn solve<const N: usize>(mut a: [[f64; N]; N], mut r: [f64; N]) -> Option<[f64; 
     }
     m.iter().all(|v| v.is_finite()).then_some(m)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const X: [f64; 7] = [0.80, 1.55, 2.31, 3.12, 3.90, 4.72, 5.49];
+    const C: [f64; 7] = [312.0, 905.5, 1530.25, 2190.0, 2801.75, 3390.0, 3905.5];
+
+    /// Reference computed once with SciPy 1.17.1:
+    /// `CubicSpline(X, C, bc_type='not-a-knot')`, printing `s(p)` and `s(p, 1)` with
+    /// `repr(float(..))`. Points below 0.80 and above 5.49 exercise the end-piece
+    /// extrapolation (eq. 2.15, 2.16), which SciPy also does with the end polynomials.
+    const SCIPY: [(f64, f64, f64); 14] = [
+        (0.0, -259.28270318001336, 658.4123136249148),
+        (0.5, 88.28439807123448, 728.6644696571312),
+        (0.8, 312.0, 761.6238927143783),
+        (1.0, 466.19014475417237, 779.7668953516751),
+        (1.55, 905.5, 813.8616250756611),
+        (2.0, 1274.718113739773, 824.5225557277436),
+        (2.7, 1849.7233631646175, 815.1720558844703),
+        (3.12, 2190.0, 804.8339532871728),
+        (3.5, 2492.978174781539, 787.4289296870805),
+        (4.4, 3166.828786135237, 708.7493057322972),
+        (5.0, 3580.229063852688, 672.4922074339592),
+        (5.49, 3905.5, 657.3055584274921),
+        (5.8, 4108.6794860859145, 654.3948924894048),
+        (6.2, 4370.93212932334, 658.3085847827975),
+    ];
+
+    /// SciPy's `s.c[:, j]` = (k3, k2, k1, c_j) for the first and last pieces.
+    const SCIPY_PIECE_0: [f64; 3] = [761.6238927143783, 49.18745266077652, -12.766486891781824];
+    const SCIPY_PIECE_5: [f64; 3] = [686.992548016925, -29.674150675045077, 9.00163178171505];
+
+    #[test]
+    fn matches_scipy_not_a_knot() {
+        let s = CubicSpline::new(X, C).unwrap();
+        for (p, v, dv) in SCIPY {
+            assert!(
+                (s.eval(p) - v).abs() < 1e-9,
+                "s({p}) = {} want {v}",
+                s.eval(p)
+            );
+            assert!(
+                (s.derivative(p) - dv).abs() < 1e-9,
+                "s'({p}) = {} want {dv}",
+                s.derivative(p)
+            );
+        }
+        for (got, want) in s.coefficients(0).unwrap().iter().zip(SCIPY_PIECE_0) {
+            assert!((got - want).abs() < 1e-9);
+        }
+        for (got, want) in s.coefficients(5).unwrap().iter().zip(SCIPY_PIECE_5) {
+            assert!((got - want).abs() < 1e-9);
+        }
+        assert!(s.coefficients(6).is_none());
+    }
+
+    #[test]
+    fn not_a_knot_third_derivative_continuous() {
+        let s = CubicSpline::new(X, C).unwrap();
+        let k3 = |j: usize| s.coefficients(j).unwrap()[2];
+        assert!((k3(0) - k3(1)).abs() < 1e-9);
+        assert!((k3(4) - k3(5)).abs() < 1e-9);
+        assert!((k3(1) - k3(2)).abs() > 1.0, "interior knots are real knots");
+    }
+
+    #[test]
+    fn piece_selection_eq_2_14_to_2_16() {
+        let s = CubicSpline::new(X, C).unwrap();
+        assert_eq!(s.piece(-1.0), 0);
+        assert_eq!(s.piece(0.8), 0);
+        assert_eq!(s.piece(1.55), 1);
+        assert_eq!(s.piece(1.549), 0);
+        assert_eq!(s.piece(4.72), 5);
+        assert_eq!(s.piece(5.49), 5);
+        assert_eq!(s.piece(100.0), 5);
+        assert_eq!(s.piece(f64::NAN), 0);
+        assert!(s.eval(f64::NAN).is_nan());
+    }
+
+    #[test]
+    fn interpolates_and_reproduces_cubics() {
+        let s = CubicSpline::new(X, C).unwrap();
+        for (x, c) in X.iter().zip(C) {
+            assert!((s.eval(*x) - c).abs() < 1e-9);
+        }
+        // Not-a-knot reproduces any cubic exactly, also when extrapolating.
+        let f = |x: f64| 2.0 - 3.0 * x + 0.5 * x * x - 0.25 * x * x * x;
+        let s = CubicSpline::new(X, X.map(f)).unwrap();
+        for p in [-1.0, 0.3, 2.9, 4.0, 7.5] {
+            assert!((s.eval(p) - f(p)).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn rejects_bad_points() {
+        let mut x = X;
+        x[3] = x[2];
+        assert_eq!(CubicSpline::new(x, C), Err(SplineError::NotIncreasing(3)));
+        let mut c = C;
+        c[6] = f64::INFINITY;
+        assert_eq!(CubicSpline::new(X, c), Err(SplineError::NotFinite(6)));
+        let mut x = X;
+        x[0] = f64::NAN;
+        assert_eq!(CubicSpline::new(x, C), Err(SplineError::NotFinite(0)));
+        assert_eq!(
+            CubicSpline::new([0.0, 1.0, 2.0], [0.0; 3]),
+            Err(SplineError::TooFewPoints(3))
+        );
+        // Knots so close that the system cannot be resolved.
+        let x = [0.0, 1e-300, 2e-300, 3e-300, 4e-300, 5e-300, 1.0];
+        assert!(CubicSpline::new(x, C).is_err());
+    }
+}

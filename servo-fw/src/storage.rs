@@ -197,3 +197,54 @@ impl<S: Storage + ?Sized> Storage for &mut S {
         (**self).store(settings)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn record_roundtrip_and_corruption() {
+        let p = Persistent {
+            id: 17,
+            baud: Baud::B1M,
+        };
+        let r = p.encode();
+        assert_eq!(Persistent::decode(&r), Ok(p));
+        for i in 0..4 {
+            let mut bad = r;
+            bad[i] ^= 0x10;
+            assert_eq!(Persistent::decode(&bad), Err(StorageError::Corrupt));
+        }
+        assert_eq!(Persistent::decode(&[0xFF; 4]), Err(StorageError::Corrupt));
+        assert_eq!(Persistent::decode(&r[..3]), Err(StorageError::Corrupt));
+        // A valid CRC over an invalid ID is still rejected.
+        let body = [0xFE, 0];
+        let [lo, hi] = crc16(&body).to_le_bytes();
+        assert_eq!(
+            Persistent::decode(&[0xFE, 0, lo, hi]),
+            Err(StorageError::Corrupt)
+        );
+    }
+
+    #[test]
+    fn mem_storage() {
+        let mut s = MemStorage::new();
+        assert_eq!(s.load(), Err(StorageError::Empty));
+        let p = Persistent {
+            id: 3,
+            baud: Baud::B57600,
+        };
+        s.store(&p).unwrap();
+        assert_eq!((s.load(), s.writes()), (Ok(p), 1));
+        s.set_fail_writes(true);
+        assert_eq!(
+            s.store(&Persistent::FACTORY),
+            Err(StorageError::WriteFailed)
+        );
+        assert_eq!(s.load(), Ok(p));
+        assert_eq!(
+            MemStorage::with_raw([1, 2, 3, 4]).load(),
+            Err(StorageError::Corrupt)
+        );
+    }
+}

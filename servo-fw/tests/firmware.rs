@@ -1,0 +1,741 @@
+//! Behaviour of the whole firmware: the bus rules, the register file, control and protection,
+//! driven through the public sans-IO interface exactly as the simulator drives it.
+
+use proptest::prelude::*;
+use servo_fw::protocol::{Payload, Request, Response, BROADCAST_ID, MAX_FRAME_LEN};
+use servo_fw::registers::{counts_to_rad, Register, RegisterValue, TARGET_MIN};
+use servo_fw::{
+    Baud, Calibration, ErrorCode, FirmwareConfig, MemStorage, Persistent, ProfileKind,
+    ResponseMode, Servo, Storage, Trip,
+};
+
+const ID: u8 = 5;
+const T_CYCLE_US: u64 = 2140;
+
+struct Rig {
+    servo: Servo<MemStorage>,
+    /// Bus time, µs.
+    t: u64,
+}
+
+impl Rig {
+    fn new() -> Self {
+        Self::with(
+            FirmwareConfig::default(),
+            MemStorage::with(Persistent {
+                id: ID,
+                baud: Baud::B1M,
+            }),
+        )
+    }
+
+    fn with(config: FirmwareConfig, storage: MemStorage) -> Self {
+        let servo = Servo::new(storage, Calibration::nominal(), config).unwrap();
+        let mut rig = Self { servo, t: 1_000 };
+        rig.step(2048);
+        rig
+    }
+
+    fn byte_us(&self) -> u64 {
+        self.servo.baud().frame_time_us(1)
+    }
+
+    /// Sends raw bytes at the servo's baud rate; returns the time of the last byte.
+    fn send_raw(&mut self, bytes: &[u8]) -> u64 {
+        let bt = self.byte_us();
+        for &b in bytes {
+            self.t += bt;
+            self.servo.on_rx_byte(b, self.t);
+        }
+        self.t
+    }
+
+    fn send(&mut self, req: Request) -> u64 {
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let n = req.emit(&mut buf).unwrap();
+        self.send_raw(&buf[..n])
+    }
+
+    /// Waits `us` and returns a response sent meanwhile (polling every 10 µs).
+    fn response_within(&mut self, us: u64) -> Option<(u64, Response)> {
+        let end = self.t + us;
+        while self.t <= end {
+            if let Some(f) = self.servo.poll_tx(self.t) {
+                return Some((self.t, Response::parse_bytes(f).unwrap()));
+            }
+            self.t += 10;
+        }
+        None
+    }
+
+    fn wait(&mut self, us: u64) {
+        assert!(self.response_within(us).is_none(), "unexpected response");
+    }
+
+    fn step(&mut self, adc: u16) -> f32 {
+        let current = self.servo.current_sample_due().then_some(0.0);
+        self.servo.control_step(self.t, adc, current, None)
+    }
+
+    fn snapshot(&self) -> std::vec::Vec<RegisterValue> {
+        Register::ALL
+            .iter()
+            .map(|r| self.servo.register(*r))
+            .collect()
+    }
+}
+
+fn read(reg: Register) -> Request {
+    Request::read(ID, reg as u8, reg.size())
+}
+
+fn write(reg: Register, value: RegisterValue) -> Request {
+    Request::write(ID, reg as u8, value.encode())
+}
+
+fn target(counts: u16) -> Request {
+    write(
+        Register::TargetPosition,
+        RegisterValue::TargetPosition(counts),
+    )
+}
+
+#[test]
+fn read_is_answered_after_the_response_delay() {
+    let mut rig = Rig::new();
+    let end = rig.send(read(Register::PresentPosition));
+    assert!(rig.servo.response_pending());
+    let (at, r) = rig.response_within(1_000).unwrap();
+    assert_eq!(at - end, 200, "default delay 20 x 10 µs");
+    assert_eq!((r.id, r.error), (ID, ErrorCode::None));
+    let pos = rig.servo.present_position();
+    assert_eq!(r.data.as_slice(), &pos.to_le_bytes());
+    assert!(rig.response_within(10_000).is_none(), "handed out once");
+    // Nominal calibration: ADC 2047.5 is 180°.
+    assert!((i32::from(pos) - 24248).abs() <= 7, "{pos}");
+
+    // Response delay register: 0 answers at once, 255 after 2.55 ms.
+    rig.t += 3_000;
+    rig.send(write(
+        Register::ResponseDelay,
+        RegisterValue::ResponseDelay(255),
+    ));
+    rig.t += 3_000;
+    let end = rig.send(read(Register::Kp));
+    let (at, r) = rig.response_within(5_000).unwrap();
+    assert_eq!(at - end, 2_550);
+    assert_eq!(r.data.as_slice(), &4.0f32.to_le_bytes());
+}
+
+#[test]
+fn busy_after_target_write_and_after_other_frames() {
+    let mut rig = Rig::new();
+    let end = rig.send(target(20_000));
+    assert_eq!(rig.servo.busy_until_us(), end + 5_000);
+    // A frame completing 4.9 ms later is lost ...
+    rig.t = end + 4_900 - 120;
+    rig.send(target(21_000));
+    assert_eq!(rig.servo.counters().lost_busy, 1);
+    assert_eq!(
+        rig.servo.register(Register::TargetPosition),
+        RegisterValue::TargetPosition(20_000)
+    );
+    // ... one completing after 5 ms is taken.
+    rig.t = end + 5_000;
+    let end2 = rig.send(target(21_000));
+    assert_eq!(
+        rig.servo.register(Register::TargetPosition),
+        RegisterValue::TargetPosition(21_000)
+    );
+    // Any other frame: 2 ms.
+    rig.t = end2 + 5_000;
+    let end3 = rig.send(write(
+        Register::Profile,
+        RegisterValue::Profile(ProfileKind::Cubic),
+    ));
+    assert_eq!(rig.servo.busy_until_us(), end3 + 2_000);
+    rig.t = end3 + 1_900 - 100;
+    let before = rig.servo.counters().lost_busy;
+    rig.send(read(Register::Profile));
+    assert_eq!(rig.servo.counters().lost_busy, before + 1);
+    assert!(
+        rig.response_within(1_000).is_none(),
+        "a lost read is not answered"
+    );
+    // Frames for other servos never make it busy, nor do they count as lost.
+    rig.t += 5_000;
+    rig.send(Request::read(ID + 1, 3, 2));
+    rig.send(Request::write(ID + 1, 4, Payload::from_u16(9000)));
+    rig.send(read(Register::Profile));
+    let (_, r) = rig.response_within(1_000).unwrap();
+    assert_eq!(r.data.as_slice(), &[2]);
+    let c = rig.servo.counters();
+    assert_eq!(c.frames_for_others, 2);
+    assert_eq!(c.frames_seen(), rig.servo.receiver_counters().frames);
+}
+
+#[test]
+fn response_mode_and_broadcast() {
+    let mut rig = Rig::new();
+    // Mode 0: writes are silent.
+    rig.send(write(Register::Kd, RegisterValue::Kd(0.02)));
+    rig.wait(3_000);
+    // Writing 1 to register 2 is acknowledged (the new mode decides).
+    rig.send(write(
+        Register::ResponseMode,
+        RegisterValue::ResponseMode(ResponseMode::Always),
+    ));
+    let (_, r) = rig.response_within(3_000).unwrap();
+    assert_eq!((r.error, r.data.len()), (ErrorCode::None, 0));
+    rig.t += 2_000;
+    rig.send(target(30_000));
+    assert!(rig.response_within(3_000).is_some());
+    rig.t += 5_000;
+    // Broadcast write: applied, never answered, makes the servo busy.
+    let end = rig.send(Request::write(
+        BROADCAST_ID,
+        Register::Profile as u8,
+        Payload::from_u8(1),
+    ));
+    rig.wait(3_000);
+    assert_eq!(
+        rig.servo.register(Register::Profile),
+        RegisterValue::Profile(ProfileKind::Quadratic)
+    );
+    assert_eq!(rig.servo.busy_until_us(), end + 2_000);
+    // Broadcast read: ignored, not busy.
+    rig.t += 3_000;
+    let end = rig.send(Request::read(BROADCAST_ID, Register::Profile as u8, 1));
+    rig.wait(3_000);
+    assert!(rig.servo.busy_until_us() < end);
+    // Writing 0 to register 2 is not acknowledged.
+    rig.send(write(
+        Register::ResponseMode,
+        RegisterValue::ResponseMode(ResponseMode::ReadsOnly),
+    ));
+    rig.wait(3_000);
+    let c = rig.servo.counters();
+    assert_eq!((c.broadcasts, c.broadcast_reads_ignored), (1, 1));
+}
+
+#[test]
+fn invalid_requests_get_error_3_and_change_nothing() {
+    let mut rig = Rig::new();
+    rig.send(write(
+        Register::ResponseMode,
+        RegisterValue::ResponseMode(ResponseMode::Always),
+    ));
+    assert!(rig.response_within(3_000).is_some());
+    rig.t += 3_000;
+    let before = rig.snapshot();
+    let bad = [
+        Request::write(ID, 13, Payload::from_u8(0)), // unknown register
+        Request::write(ID, 3, Payload::from_u16(100)), // read-only
+        Request::write(ID, 4, Payload::from_u8(100)), // wrong length
+        Request::write(ID, 4, Payload::from_u16(TARGET_MIN - 1)), // out of range
+        Request::write(ID, 7, Payload::from_f32(f32::NAN)), // not finite
+        Request::write(ID, 10, Payload::from_f32(-1.0)), // limit <= 0
+        Request::write(ID, 12, Payload::from_u8(0)), // ratio 0
+        Request::write(ID, 0, Payload::from_u8(0xFF)), // reserved ID
+        Request::read(ID, 4, 1),                     // wrong read length
+        Request::read(ID, 200, 1),                   // unknown register
+    ];
+    for (i, req) in bad.iter().enumerate() {
+        rig.send(*req);
+        let (_, r) = rig
+            .response_within(3_000)
+            .unwrap_or_else(|| panic!("no answer to {i}"));
+        assert_eq!(
+            (r.error, r.data.len()),
+            (ErrorCode::InvalidRequest, 0),
+            "request {i}"
+        );
+        rig.t += 5_000;
+    }
+    assert_eq!(rig.snapshot(), before);
+    assert_eq!(rig.servo.counters().rejected, bad.len() as u64);
+    // In mode 0 a rejected write is silent but still counted.
+    rig.send(write(
+        Register::ResponseMode,
+        RegisterValue::ResponseMode(ResponseMode::ReadsOnly),
+    ));
+    rig.t += 3_000;
+    rig.send(Request::write(ID, 6, Payload::from_u8(9)));
+    rig.wait(3_000);
+    assert_eq!(rig.servo.counters().rejected, bad.len() as u64 + 1);
+}
+
+#[test]
+fn crc_error_policy() {
+    let mut rig = Rig::new();
+    let target_before = rig.servo.register(Register::TargetPosition);
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    let corrupt = |req: Request, buf: &mut [u8; MAX_FRAME_LEN]| {
+        let n = req.emit(buf).unwrap();
+        buf[n - 1] ^= 0x40;
+        n
+    };
+    // A corrupted read for us: error 1, no data.
+    let n = corrupt(read(Register::PresentPosition), &mut buf);
+    rig.send_raw(&buf[..n]);
+    let (_, r) = rig.response_within(3_000).unwrap();
+    assert_eq!((r.id, r.error, r.data.len()), (ID, ErrorCode::Crc, 0));
+    rig.t += 3_000;
+    // A corrupted write in mode 0: the host is not listening, silence.
+    let n = corrupt(target(20_000), &mut buf);
+    rig.send_raw(&buf[..n]);
+    rig.wait(6_000);
+    // Corrupted read for another servo, or broadcast: silence.
+    let n = corrupt(Request::read(ID + 1, 3, 2), &mut buf);
+    rig.send_raw(&buf[..n]);
+    rig.wait(3_000);
+    let n = corrupt(Request::read(BROADCAST_ID, 3, 2), &mut buf);
+    rig.send_raw(&buf[..n]);
+    rig.wait(3_000);
+    let c = rig.servo.counters();
+    assert_eq!((c.crc_errors_for_me, c.crc_error_replies), (2, 1));
+    assert_eq!(rig.servo.receiver_counters().crc_errors, 4);
+    assert_eq!(rig.servo.register(Register::TargetPosition), target_before);
+}
+
+#[test]
+fn baud_change_after_the_response_and_persisted() {
+    let mut rig = Rig::new();
+    rig.send(write(
+        Register::ResponseMode,
+        RegisterValue::ResponseMode(ResponseMode::Always),
+    ));
+    rig.response_within(3_000).unwrap();
+    rig.t += 3_000;
+    rig.send(write(
+        Register::BaudRate,
+        RegisterValue::BaudRate(Baud::B115200),
+    ));
+    assert_eq!(
+        rig.servo.baud(),
+        Baud::B1M,
+        "unchanged until the response is out"
+    );
+    let (at, r) = rig.response_within(3_000).unwrap();
+    assert_eq!(r.error, ErrorCode::None);
+    // The 9-byte acknowledgement takes 90 µs at 1 Mbaud; the rate switches after it.
+    rig.servo.poll_tx(at + 89);
+    assert_eq!(rig.servo.baud(), Baud::B1M);
+    rig.servo.poll_tx(at + 90);
+    assert_eq!(rig.servo.baud(), Baud::B115200);
+    assert_eq!(rig.servo.storage().load().unwrap().baud, Baud::B115200);
+    // Without a response (mode 0) the change is immediate.
+    rig.t = at + 3_000;
+    rig.send(write(
+        Register::ResponseMode,
+        RegisterValue::ResponseMode(ResponseMode::ReadsOnly),
+    ));
+    rig.t += 3_000;
+    rig.send(write(
+        Register::BaudRate,
+        RegisterValue::BaudRate(Baud::B9600),
+    ));
+    assert_eq!(rig.servo.baud(), Baud::B9600);
+    // A new power-up reads ID and baud from the storage, the rest from the defaults.
+    let storage = rig.servo.storage().clone();
+    let again = Servo::new(storage, Calibration::nominal(), FirmwareConfig::default()).unwrap();
+    assert_eq!((again.id(), again.baud()), (ID, Baud::B9600));
+    assert_eq!(
+        again.register(Register::ResponseMode),
+        RegisterValue::ResponseMode(ResponseMode::ReadsOnly)
+    );
+}
+
+#[test]
+fn id_change() {
+    let mut rig = Rig::new();
+    rig.send(write(
+        Register::ResponseMode,
+        RegisterValue::ResponseMode(ResponseMode::Always),
+    ));
+    rig.response_within(3_000).unwrap();
+    rig.t += 3_000;
+    rig.send(write(Register::Id, RegisterValue::Id(9)));
+    let (_, r) = rig.response_within(3_000).unwrap();
+    assert_eq!(r.id, ID, "answered with the ID it was addressed to");
+    assert_eq!(rig.servo.id(), 9);
+    rig.t += 3_000;
+    rig.send(read(Register::Id));
+    rig.wait(3_000);
+    rig.send(Request::read(9, Register::Id as u8, 1));
+    let (_, r) = rig.response_within(3_000).unwrap();
+    assert_eq!((r.id, r.data.as_slice()), (9, &[9][..]));
+    // A failing EEPROM keeps the new value in RAM and counts the failure.
+    rig.servo.storage_mut().set_fail_writes(true);
+    rig.t += 3_000;
+    rig.send(Request::write(9, Register::Id as u8, Payload::from_u8(11)));
+    rig.response_within(3_000).unwrap();
+    assert_eq!(rig.servo.id(), 11);
+    assert_eq!(rig.servo.counters().storage_errors, 1);
+    assert_eq!(rig.servo.storage().load().unwrap().id, 9);
+}
+
+#[test]
+fn factory_settings_on_empty_or_corrupt_storage() {
+    let s = Servo::new(
+        MemStorage::new(),
+        Calibration::nominal(),
+        FirmwareConfig::default(),
+    )
+    .unwrap();
+    assert_eq!(
+        (s.id(), s.baud(), s.counters().storage_errors),
+        (1, Baud::B9600, 0)
+    );
+    let s = Servo::new(
+        MemStorage::with_raw([0xFF; 4]),
+        Calibration::nominal(),
+        FirmwareConfig::default(),
+    )
+    .unwrap();
+    assert_eq!(
+        (s.id(), s.baud(), s.counters().storage_errors),
+        (1, Baud::B9600, 1)
+    );
+    let bad = FirmwareConfig {
+        supply_v: f32::NAN,
+        ..FirmwareConfig::default()
+    };
+    assert!(Servo::new(MemStorage::new(), Calibration::nominal(), bad).is_err());
+    let bad = FirmwareConfig {
+        move_time_max_us: 1,
+        ..FirmwareConfig::default()
+    };
+    assert!(Servo::new(MemStorage::new(), Calibration::nominal(), bad).is_err());
+}
+
+#[test]
+fn own_echo_is_skipped_with_or_without_loopback() {
+    for baud in [Baud::B1M, Baud::B9600] {
+        for loopback in [true, false] {
+            let storage = MemStorage::with(Persistent { id: ID, baud });
+            let mut rig = Rig::with(FirmwareConfig::default(), storage);
+            rig.send(read(Register::Profile));
+            let frame = loop {
+                if let Some(f) = rig.servo.poll_tx(rig.t) {
+                    break f.to_vec();
+                }
+                rig.t += 10;
+            };
+            let rx_before = rig.servo.receiver_counters().bytes;
+            if loopback {
+                rig.send_raw(&frame);
+                assert_eq!(rig.servo.counters().echo_bytes, frame.len() as u64);
+                assert_eq!(rig.servo.receiver_counters().bytes, rx_before);
+            }
+            // The host's next frame after the minimum 180 µs gap is processed normally.
+            rig.t += 2_000 + 180;
+            rig.send(read(Register::Profile));
+            let (_, r) = rig.response_within(5_000).expect("second read answered");
+            assert_eq!(r.data.as_slice(), &[0]);
+            assert_eq!(rig.servo.counters().echo_mismatches, 0);
+        }
+    }
+}
+
+#[test]
+fn collision_on_echo_is_counted() {
+    let mut rig = Rig::new();
+    rig.send(read(Register::Profile));
+    let (_, _) = rig.response_within(1_000).unwrap();
+    let t = rig.t;
+    rig.servo.on_rx_byte(0xF8, t + 10);
+    rig.servo.on_rx_byte(0x00, t + 20); // the second echo byte should be F0
+    assert_eq!(rig.servo.counters().echo_mismatches, 1);
+}
+
+/// A DC-motor-and-gearbox stand-in: speed follows K_m·V with time constant τ.
+struct Plant {
+    theta: f64,
+    omega: f64,
+}
+
+impl Plant {
+    fn step(&mut self, volts: f32, dt: f64) {
+        let (k_m, tau) = (8.0 / 6.0, 0.02);
+        let sub = 20;
+        for _ in 0..sub {
+            let h = dt / f64::from(sub);
+            self.omega += h * (k_m * f64::from(volts) - self.omega) / tau;
+            self.theta += h * self.omega;
+        }
+    }
+
+    fn adc(&self, cal: &Calibration) -> u16 {
+        cal.angle_to_adc(self.theta).round().clamp(0.0, 4095.0) as u16
+    }
+}
+
+#[test]
+fn closed_loop_reaches_target_and_holds() {
+    let mut rig = Rig::new();
+    let cal = Calibration::nominal();
+    let mut plant = Plant {
+        theta: core::f64::consts::PI,
+        omega: 0.0,
+    };
+    assert_eq!(rig.step(plant.adc(&cal)), 0.0, "motor off at power-up");
+    rig.send(write(
+        Register::Profile,
+        RegisterValue::Profile(ProfileKind::Cubic),
+    ));
+    rig.t += 2_500;
+    rig.send(write(
+        Register::MotorEnable,
+        RegisterValue::MotorEnable(true),
+    ));
+    rig.t += 2_500;
+    // On enable with no target, the servo holds where it stands.
+    let v = rig.step(plant.adc(&cal));
+    assert!(v.abs() < 0.05, "{v}");
+    let hold = rig.servo.register(Register::TargetPosition);
+    assert_eq!(
+        hold,
+        RegisterValue::TargetPosition(rig.servo.present_position())
+    );
+    // A 90° move (180° -> 270°).
+    let goal = 36_372;
+    rig.send(target(goal));
+    let dt = T_CYCLE_US as f64 * 1e-6;
+    let mut peak = 0.0f32;
+    for _ in 0..1400 {
+        rig.t += T_CYCLE_US;
+        let v = rig.step(plant.adc(&cal));
+        assert!(v.is_finite() && v.abs() <= 6.0);
+        peak = peak.max(v.abs());
+        plant.step(v, dt);
+    }
+    let err_deg = (plant.theta - counts_to_rad(goal)).to_degrees();
+    assert!(err_deg.abs() < 1.0, "error {err_deg}°");
+    assert!(peak > 1.0, "the motor was driven ({peak} V)");
+    assert!((i32::from(rig.servo.present_position()) - i32::from(goal)).abs() < 140);
+    // Switching off: 0 V.
+    rig.send(write(
+        Register::MotorEnable,
+        RegisterValue::MotorEnable(false),
+    ));
+    assert_eq!(rig.step(plant.adc(&cal)), 0.0);
+}
+
+#[test]
+fn move_duration_follows_the_write_interval() {
+    let mut rig = Rig::new();
+    rig.send(write(
+        Register::MotorEnable,
+        RegisterValue::MotorEnable(true),
+    ));
+    rig.t += 2_500;
+    rig.step(2048);
+    rig.send(target(25_000));
+    assert_eq!(
+        rig.servo.current_move().duration_s(),
+        0.2,
+        "first write: move_time_max"
+    );
+    let t1 = rig.t;
+    for _ in 0..4 {
+        rig.t += T_CYCLE_US;
+        rig.step(2048);
+    }
+    rig.t = t1 + 10_000 - 120;
+    let sp_before = rig.servo.set_point_rad(rig.t + 120);
+    rig.send(target(26_000));
+    let m = rig.servo.current_move();
+    assert!((m.duration_s() - 0.010).abs() < 1e-6, "{}", m.duration_s());
+    assert_eq!(m.start(), sp_before, "the set point does not jump");
+    // A long pause clamps to the maximum.
+    rig.t += 5_000_000;
+    rig.send(target(27_000));
+    assert_eq!(rig.servo.current_move().duration_s(), 0.2);
+}
+
+#[test]
+fn current_sampling_and_protection() {
+    let mut rig = Rig::new();
+    rig.send(write(
+        Register::MotorEnable,
+        RegisterValue::MotorEnable(true),
+    ));
+    rig.t += 2_500;
+    // One current sample every 50 steps.
+    let mut due = 0;
+    for _ in 0..500 {
+        rig.t += T_CYCLE_US;
+        let sample = rig.servo.current_sample_due().then_some(0.4);
+        due += usize::from(sample.is_some());
+        rig.servo.control_step(rig.t, 2048, sample, Some(30.0));
+    }
+    assert_eq!(due, 10);
+    assert_eq!(rig.servo.counters().missed_current_samples, 0);
+    assert_eq!(
+        rig.servo.register(Register::Current),
+        RegisterValue::Current(0.4)
+    );
+    // Over-current trips, latches error 2, turns the motor off.
+    rig.t += T_CYCLE_US;
+    rig.servo.control_step(rig.t, 2048, Some(-2.6), None);
+    assert_eq!(rig.servo.trip(), Some(Trip::OverCurrent));
+    assert_eq!(
+        rig.servo.control_step(rig.t + T_CYCLE_US, 1000, None, None),
+        0.0
+    );
+    rig.send(read(Register::Current));
+    let (_, r) = rig.response_within(1_000).unwrap();
+    assert_eq!(r.error, ErrorCode::Protection);
+    assert_eq!(
+        r.data.as_slice(),
+        &(-2.6f32).to_le_bytes(),
+        "reads still carry data"
+    );
+    assert_eq!(
+        rig.servo.register(Register::MotorEnable),
+        RegisterValue::MotorEnable(false)
+    );
+    // Writing motor enable 1 clears the latch.
+    rig.t += 3_000;
+    rig.send(write(
+        Register::MotorEnable,
+        RegisterValue::MotorEnable(true),
+    ));
+    assert_eq!(rig.servo.error(), ErrorCode::None);
+    // Over-temperature trips as well; a lower limit written through register 10.
+    rig.t += 3_000;
+    rig.servo.control_step(rig.t, 2048, None, Some(71.0));
+    assert_eq!(rig.servo.trip(), Some(Trip::OverTemperature));
+    rig.t += 3_000;
+    rig.send(write(
+        Register::MotorEnable,
+        RegisterValue::MotorEnable(true),
+    ));
+    rig.t += 3_000;
+    rig.send(write(Register::Current, RegisterValue::Current(1.0)));
+    rig.servo.control_step(rig.t, 2048, Some(1.1), None);
+    assert_eq!(rig.servo.trip(), Some(Trip::OverCurrent));
+    assert_eq!(rig.servo.counters().protection_trips, 3);
+    // Non-finite samples are ignored and counted.
+    rig.servo
+        .control_step(rig.t, 2048, Some(f32::NAN), Some(f32::INFINITY));
+    assert_eq!(rig.servo.counters().bad_samples, 2);
+}
+
+// ---------------------------------------------------------------------------------------
+// Property tests: random input never panics, never yields NaN, keeps counters consistent,
+// and rejected input changes nothing.
+// ---------------------------------------------------------------------------------------
+
+#[derive(Debug, Clone)]
+enum Event {
+    Bytes(std::vec::Vec<u8>),
+    Frame(Request),
+    Corrupt(Request, usize),
+    Step(u16, Option<f32>, Option<f32>),
+    Wait(u16),
+}
+
+fn arb_request() -> impl Strategy<Value = Request> {
+    let id = prop_oneof![Just(ID), Just(BROADCAST_ID), any::<u8>()];
+    let data = prop::collection::vec(any::<u8>(), 0..=4);
+    (id, 0u8..16, prop::option::of(data), 0u8..=4).prop_map(|(id, reg, data, len)| match data {
+        Some(d) => Request::write(id, reg, Payload::new(&d).unwrap()),
+        None => Request::read(id, reg, len),
+    })
+}
+
+fn arb_event() -> impl Strategy<Value = Event> {
+    prop_oneof![
+        prop::collection::vec(any::<u8>(), 0..24).prop_map(Event::Bytes),
+        arb_request().prop_map(Event::Frame),
+        (arb_request(), any::<usize>()).prop_map(|(r, i)| Event::Corrupt(r, i)),
+        (
+            any::<u16>(),
+            prop::option::of(-5.0f32..5.0),
+            prop::option::of(0.0f32..100.0)
+        )
+            .prop_map(|(a, i, t)| Event::Step(a, i, t)),
+        any::<u16>().prop_map(Event::Wait),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_traffic(events in prop::collection::vec(arb_event(), 1..60)) {
+        let mut rig = Rig::new();
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        for ev in events {
+            match ev {
+                Event::Bytes(b) => { rig.send_raw(&b); }
+                Event::Frame(r) => { rig.send(r); }
+                Event::Corrupt(r, i) => {
+                    let n = r.emit(&mut buf).unwrap();
+                    buf[i % n] ^= 1 << (i % 8);
+                    rig.send_raw(&buf[..n]);
+                }
+                Event::Step(adc, i, t) => {
+                    let v = rig.servo.control_step(rig.t, adc, i, t);
+                    prop_assert!(v.is_finite() && v.abs() <= 6.0);
+                }
+                Event::Wait(us) => {
+                    rig.t += u64::from(us);
+                    if let Some(f) = rig.servo.poll_tx(rig.t) {
+                        prop_assert!(Response::parse_bytes(f).is_ok());
+                    }
+                }
+            }
+            let c = *rig.servo.counters();
+            prop_assert_eq!(c.frames_seen(), rig.servo.receiver_counters().frames);
+            let sp = rig.servo.set_point_rad(rig.t);
+            prop_assert!(sp.is_finite());
+        }
+    }
+
+    /// Every register write is either applied (reads back as written) or rejected with
+    /// error 3 and no change anywhere.
+    #[test]
+    fn register_writes(writes in prop::collection::vec((0u8..16, prop::collection::vec(any::<u8>(), 0..=4)), 1..40)) {
+        let mut rig = Rig::new();
+        rig.send(write(Register::ResponseMode, RegisterValue::ResponseMode(ResponseMode::Always)));
+        rig.response_within(3_000).unwrap();
+        for (reg, data) in writes {
+            rig.t += 6_000;
+            let before = rig.snapshot();
+            let id = rig.servo.id();
+            rig.send(Request::write(id, reg, Payload::new(&data).unwrap()));
+            rig.step(2048);
+            let mode_now = rig.servo.register(Register::ResponseMode);
+            let answer = rig.response_within(3_000);
+            match RegisterValue::decode_write(reg, &data) {
+                Err(_) => {
+                    let (_, r) = answer.expect("rejections are answered in mode 1");
+                    prop_assert_eq!(r.error, ErrorCode::InvalidRequest);
+                    prop_assert_eq!(rig.snapshot(), before);
+                }
+                Ok(v) => {
+                    if mode_now == RegisterValue::ResponseMode(ResponseMode::Always) {
+                        let (_, r) = answer.expect("mode 1 acknowledges");
+                        prop_assert_ne!(r.error, ErrorCode::InvalidRequest);
+                    }
+                    // Register 10 reads the measured current, not the limit.
+                    if v.register() != Register::Current {
+                        prop_assert_eq!(rig.servo.register(v.register()), v);
+                    } else {
+                        prop_assert_eq!(RegisterValue::Current(rig.servo.current_limit_a()), v);
+                    }
+                    // Switch back to mode 1 so the next write is observable.
+                    if mode_now != RegisterValue::ResponseMode(ResponseMode::Always) {
+                        rig.t += 6_000;
+                        let id = rig.servo.id();
+                        rig.send(Request::write(id, 2, Payload::from_u8(1)));
+                        rig.response_within(3_000).unwrap();
+                    }
+                }
+            }
+        }
+    }
+}

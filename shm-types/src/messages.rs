@@ -1,0 +1,673 @@
+//! The messages exchanged over shared memory.
+//!
+//! Every type here is `#[repr(C)]`, `Copy`, fixed-size and free of pointers, so a sample can be
+//! written by one process and read in place by another. Fields are ordered from the largest
+//! alignment to the smallest and padding is spelled out as `reserved` bytes (always zero), so
+//! there is no implicit padding: the compile-time assertions below pin each size, and a layout
+//! change forces a new `type_name` version (`"JointTargets.v2"`), which iceoryx2 checks when a
+//! process opens a service, so mismatched builds refuse to talk instead of misreading bytes.
+//!
+//! Numbers: geometry and kinematics are `f64` (the motion core computes in `f64`; converting at
+//! every hop would only lose bits), servo readings stay in their wire types (`u16` counts, `f32`
+//! amperes), durations are integer µs and clock readings integer ns. Indices follow the legs
+//! (0..6 for legs 1..6 of ARCHITECTURE.md section 4) and, for joints, Θ1..Θ5 (0..5). Servo
+//! index `leg * 5 + joint` is the same order flattened.
+
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+use crate::codes::{BusState, Gait, IkStatus, LinkState, ProcessKind, ProcessState};
+use crate::codes::{ServoErrorCode, UnknownCode};
+use crate::names::Topic;
+
+/// Number of legs.
+pub const LEGS: usize = 6;
+/// Joints (servos) per leg.
+pub const JOINTS_PER_LEG: usize = 5;
+/// Servos on the bus, `LEGS * JOINTS_PER_LEG`.
+pub const SERVOS: usize = LEGS * JOINTS_PER_LEG;
+
+/// Value of a `u32` µs field (an age or a latency) that has no measurement yet.
+pub const NOT_AVAILABLE_US: u32 = u32::MAX;
+
+/// A message type of the process graph: its topic, its versioned type name and its stamp.
+pub trait Message: ZeroCopySend + Copy + core::fmt::Debug + Send + 'static {
+    /// The topic (service) this message is published on.
+    const TOPIC: Topic;
+    /// The versioned type name iceoryx2 checks when a service is opened (also given to the
+    /// `ZeroCopySend` derive; the integration tests read it back from a live service).
+    const TYPE_NAME: &'static str;
+    /// The sequence number and clock stamps.
+    fn stamp(&self) -> &Stamp;
+    /// Mutable access to the stamp, to fill it just before publishing.
+    fn stamp_mut(&mut self) -> &mut Stamp;
+}
+
+/// Sequence number and clock stamps carried by every message (the stamping rules are in the
+/// crate documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("Stamp.v1")]
+pub struct Stamp {
+    /// Number of this sample from its publisher: 1 for the first sample, +1 for each next one.
+    /// 0 marks a value that was never published. [1]
+    pub seq: u64,
+    /// CLOCK_MONOTONIC time at which teleop received the input this sample derives from, in
+    /// ns; 0 when it derives from no teleop input. [ns]
+    pub input_time_ns: u64,
+    /// CLOCK_MONOTONIC time at which this sample was published, in ns. [ns]
+    pub publish_time_ns: u64,
+}
+
+impl Stamp {
+    /// Time from the teleop input to `now_ns`, in ns; `None` when the sample derives from no
+    /// input or `now_ns` is earlier than the input (clock readings from another boot).
+    pub fn input_age_ns(&self, now_ns: u64) -> Option<u64> {
+        if self.input_time_ns == 0 {
+            return None;
+        }
+        now_ns.checked_sub(self.input_time_ns)
+    }
+}
+
+/// Hands out consecutive sequence numbers for one publisher (1, 2, 3, ...).
+#[derive(Debug, Clone, Default)]
+pub struct Sequencer {
+    last: u64,
+}
+
+impl Sequencer {
+    /// A sequencer whose first number is 1.
+    pub const fn new() -> Self {
+        Self { last: 0 }
+    }
+
+    /// The stamp of the next sample: the next sequence number, the input time it derives from
+    /// and its publish time (both CLOCK_MONOTONIC ns).
+    pub fn next(&mut self, input_time_ns: u64, publish_time_ns: u64) -> Stamp {
+        // 0 means "never published"; after 2^64 samples skip it instead of reusing it.
+        self.last = self.last.wrapping_add(1).max(1);
+        Stamp {
+            seq: self.last,
+            input_time_ns,
+            publish_time_ns,
+        }
+    }
+
+    /// The last sequence number handed out (0 before the first).
+    pub const fn last(&self) -> u64 {
+        self.last
+    }
+}
+
+/// Body velocity in the body frame S0.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("Twist2.v1")]
+pub struct Twist2 {
+    /// Forward speed along x of S0. [m/s]
+    pub vx: f64,
+    /// Sideways speed along y of S0 (left positive). [m/s]
+    pub vy: f64,
+    /// Turn rate about z of S0 (counter-clockwise positive). [rad/s]
+    pub yaw_rate: f64,
+}
+
+/// Planar body pose in the odometry frame (the body frame S0 at start-up, z up).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("Pose2.v1")]
+pub struct Pose2 {
+    /// Position along x of the odometry frame. [m]
+    pub x: f64,
+    /// Position along y of the odometry frame. [m]
+    pub y: f64,
+    /// Heading about z, counter-clockwise from x. [rad]
+    pub yaw: f64,
+}
+
+/// One validated teleop command (ARCHITECTURE.md section 9), teleop -> gait.
+///
+/// `stamp.input_time_ns` is the time teleop received the line; it is the input time every
+/// downstream message carries.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("TeleopCommand.v1")]
+pub struct TeleopCommand {
+    /// Sequence number and clock stamps; `input_time_ns` is the receive time of the line.
+    pub stamp: Stamp,
+    /// The `seq` field of the client's line, echoed in teleop's status lines. [1]
+    pub client_seq: u64,
+    /// Commanded forward speed along x of S0. [m/s]
+    pub vx: f64,
+    /// Commanded sideways speed along y of S0. [m/s]
+    pub vy: f64,
+    /// Commanded turn rate about z of S0. [rad/s]
+    pub yaw_rate: f64,
+    /// Commanded body height above the ground. [m]
+    pub height: f64,
+    /// Commanded body yaw Ψ (eq. 6.16). [rad]
+    pub yaw: f64,
+    /// Commanded body pitch Θ (eq. 6.16). [rad]
+    pub pitch: f64,
+    /// Commanded body roll Φ (eq. 6.16). [rad]
+    pub roll: f64,
+    /// Requested gait, a [`Gait`] code. [code]
+    pub gait: u8,
+    /// Always zero. [-]
+    pub reserved: [u8; 7],
+}
+
+impl TeleopCommand {
+    /// The requested gait.
+    ///
+    /// # Errors
+    /// [`UnknownCode`] when `gait` is not a [`Gait`] code.
+    pub fn gait(&self) -> Result<Gait, UnknownCode> {
+        Gait::try_from(self.gait)
+    }
+
+    /// True when every number is finite (teleop rejects non-finite input; readers check again).
+    pub fn is_finite(&self) -> bool {
+        [
+            self.vx,
+            self.vy,
+            self.yaw_rate,
+            self.height,
+            self.yaw,
+            self.pitch,
+            self.roll,
+        ]
+        .iter()
+        .all(|v| v.is_finite())
+    }
+}
+
+/// Foot targets of one gait step, gait -> ik.
+///
+/// Body pose (height, yaw/pitch/roll) is already applied: the points are where the feet must
+/// be relative to the body.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("FootTargets.v1")]
+pub struct FootTargets {
+    /// Sequence number and clock stamps; `input_time_ns` of the teleop command applied.
+    pub stamp: Stamp,
+    /// Foot points A of legs 1..6 in the body frame S0, `[leg][x, y, z]`. [m]
+    pub feet: [[f64; 3]; LEGS],
+    /// Foot directions v of legs 1..6 in S0, unit vectors, `[leg][x, y, z]`. [1]
+    pub directions: [[f64; 3]; LEGS],
+    /// Body velocity applied in this step (after ramps and limits). [m/s, rad/s]
+    pub velocity: Twist2,
+    /// Dead-reckoned body pose, integrated from the applied velocity. [m, rad]
+    pub odometry: Pose2,
+    /// Bit `leg` set when that leg is in stance (foot on the ground), clear in swing. [bits]
+    pub stance_mask: u8,
+    /// Gait in use, a [`Gait`] code. [code]
+    pub gait: u8,
+    /// Always zero. [-]
+    pub reserved: [u8; 6],
+}
+
+impl FootTargets {
+    /// The gait in use.
+    ///
+    /// # Errors
+    /// [`UnknownCode`] when `gait` is not a [`Gait`] code.
+    pub fn gait(&self) -> Result<Gait, UnknownCode> {
+        Gait::try_from(self.gait)
+    }
+
+    /// True when leg `leg` (0..6) is in stance; false for swing or an index out of range.
+    pub fn in_stance(&self, leg: usize) -> bool {
+        leg < LEGS && self.stance_mask & (1 << leg) != 0
+    }
+
+    /// True when every number is finite.
+    pub fn is_finite(&self) -> bool {
+        let v = &self.velocity;
+        let o = &self.odometry;
+        self.feet
+            .iter()
+            .chain(&self.directions)
+            .flatten()
+            .all(|c| c.is_finite())
+            && [v.vx, v.vy, v.yaw_rate, o.x, o.y, o.yaw]
+                .iter()
+                .all(|c| c.is_finite())
+    }
+}
+
+/// Bits of [`JointTargets::clamp_flags`]: what the IK of a leg had to clamp.
+pub mod clamp {
+    /// Joint Θ(i+1) was clamped to its limit: `JOINT[i]`, i in 0..5.
+    pub const JOINT: [u8; super::JOINTS_PER_LEG] = [1 << 0, 1 << 1, 1 << 2, 1 << 3, 1 << 4];
+    /// The foot point was out of reach and was pulled onto the reachable workspace.
+    pub const REACH: u8 = 1 << 5;
+    /// The foot direction was parallel to the leg axis (n = 0); the leg plane was kept from
+    /// the previous solution.
+    pub const DEGENERATE: u8 = 1 << 6;
+    /// Every defined bit.
+    pub const ALL: u8 = 0x7f;
+}
+
+/// Joint angles for all 30 servos, ik -> bus.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("JointTargets.v1")]
+pub struct JointTargets {
+    /// Sequence number and clock stamps; `input_time_ns` of the foot targets solved.
+    pub stamp: Stamp,
+    /// Joint angles Θ1..Θ5 (ARCHITECTURE.md section 4) of legs 1..6, `[leg][joint]`. [rad]
+    pub angles: [[f64; JOINTS_PER_LEG]; LEGS],
+    /// IK outcome per leg, an [`IkStatus`] code; a rejected leg repeats its last accepted
+    /// angles. [code]
+    pub ik_status: [u8; LEGS],
+    /// What the IK of each leg clamped, bits of [`clamp`]. [bits]
+    pub clamp_flags: [u8; LEGS],
+    /// Always zero. [-]
+    pub reserved: [u8; 4],
+}
+
+impl JointTargets {
+    /// The IK outcome of every leg.
+    pub fn statuses(&self) -> [Result<IkStatus, UnknownCode>; LEGS] {
+        self.ik_status.map(IkStatus::try_from)
+    }
+
+    /// True when every angle is finite.
+    pub fn is_finite(&self) -> bool {
+        self.angles.iter().flatten().all(|a| a.is_finite())
+    }
+}
+
+/// What the bus last heard from each servo, bus -> anyone. Servo index `leg * 5 + joint`.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("ServoFeedback.v1")]
+pub struct ServoFeedback {
+    /// Sequence number and clock stamps; `input_time_ns` of the joint targets in use.
+    pub stamp: Stamp,
+    /// Last current reading (register 10), as the servo sent it. [A]
+    pub current: [f32; SERVOS],
+    /// Time from the last position reading to `stamp.publish_time_ns`, saturating;
+    /// [`NOT_AVAILABLE_US`] when never read. [µs]
+    pub position_age_us: [u32; SERVOS],
+    /// Time from the last current reading to `stamp.publish_time_ns`, saturating;
+    /// [`NOT_AVAILABLE_US`] when never read. [µs]
+    pub current_age_us: [u32; SERVOS],
+    /// Last present position reading (register 3), 0..48496 for 0..360°. [counts]
+    pub position: [u16; SERVOS],
+    /// Error byte of the servo's last response, a [`ServoErrorCode`] code. [code]
+    pub error: [u8; SERVOS],
+    /// Whether the servo answers, a [`LinkState`] code. [code]
+    pub link: [u8; SERVOS],
+}
+
+impl Default for ServoFeedback {
+    /// Nothing heard yet: no readings, links unknown.
+    fn default() -> Self {
+        Self {
+            stamp: Stamp::default(),
+            current: [0.0; SERVOS],
+            position_age_us: [NOT_AVAILABLE_US; SERVOS],
+            current_age_us: [NOT_AVAILABLE_US; SERVOS],
+            position: [0; SERVOS],
+            error: [ServoErrorCode::None.code(); SERVOS],
+            link: [LinkState::Unknown.code(); SERVOS],
+        }
+    }
+}
+
+impl ServoFeedback {
+    /// The error byte of every servo.
+    pub fn errors(&self) -> [Result<ServoErrorCode, UnknownCode>; SERVOS] {
+        self.error.map(ServoErrorCode::try_from)
+    }
+
+    /// The link state of every servo.
+    pub fn links(&self) -> [Result<LinkState, UnknownCode>; SERVOS] {
+        self.link.map(LinkState::try_from)
+    }
+}
+
+/// Bus statistics, published by the bus after every full-update cycle. Counters count since the
+/// bus process started.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("BusStats.v1")]
+pub struct BusStats {
+    /// Sequence number and clock stamps; `input_time_ns` of the targets in the last target
+    /// frame.
+    pub stamp: Stamp,
+    /// Completed full-update cycles. [1]
+    pub cycles: u64,
+    /// Frames sent by the host. [1]
+    pub frames_tx: u64,
+    /// Valid response frames received. [1]
+    pub frames_rx: u64,
+    /// Received frames dropped for a bad CRC. [1]
+    pub crc_errors: u64,
+    /// Reads whose response did not arrive in time. [1]
+    pub timeouts: u64,
+    /// Reads repeated after a timeout or a bad response. [1]
+    pub retries: u64,
+    /// Targets clamped to a joint's limits, or replaced because they were not finite. [1]
+    pub clamps: u64,
+    /// Frames that broke a timing rule of ARCHITECTURE.md section 7. [1]
+    pub rule_violations: u64,
+    /// Echo mismatches on the 1-wire bus (what was read back differs from what was sent). [1]
+    pub collisions: u64,
+    /// Cycles that could not start on time because the previous one overran. [1]
+    pub missed_cycles: u64,
+    /// `stamp.seq` of the joint targets used by the last cycle; 0 before any arrived. [1]
+    pub targets_seq: u64,
+    /// Duration of the last full-update cycle. [µs]
+    pub cycle_time_last_us: u32,
+    /// Shortest cycle so far; [`NOT_AVAILABLE_US`] before the first. [µs]
+    pub cycle_time_min_us: u32,
+    /// Longest cycle so far; 0 before the first. [µs]
+    pub cycle_time_max_us: u32,
+    /// Mean cycle duration so far; 0 before the first. [µs]
+    pub cycle_time_mean_us: f32,
+    /// From the teleop input of the targets in the last target frame to that frame's first
+    /// byte on the wire; [`NOT_AVAILABLE_US`] when the targets derive from no input. [µs]
+    pub input_to_wire_last_us: u32,
+    /// What the bus is doing with the servos, a [`BusState`] code. [code]
+    pub state: u8,
+    /// Always zero. [-]
+    pub reserved: [u8; 3],
+}
+
+impl Default for BusStats {
+    /// Before the first cycle.
+    fn default() -> Self {
+        Self {
+            stamp: Stamp::default(),
+            cycles: 0,
+            frames_tx: 0,
+            frames_rx: 0,
+            crc_errors: 0,
+            timeouts: 0,
+            retries: 0,
+            clamps: 0,
+            rule_violations: 0,
+            collisions: 0,
+            missed_cycles: 0,
+            targets_seq: 0,
+            cycle_time_last_us: 0,
+            cycle_time_min_us: NOT_AVAILABLE_US,
+            cycle_time_max_us: 0,
+            cycle_time_mean_us: 0.0,
+            input_to_wire_last_us: NOT_AVAILABLE_US,
+            state: BusState::Waiting.code(),
+            reserved: [0; 3],
+        }
+    }
+}
+
+impl BusStats {
+    /// What the bus is doing.
+    ///
+    /// # Errors
+    /// [`UnknownCode`] when `state` is not a [`BusState`] code.
+    pub fn state(&self) -> Result<BusState, UnknownCode> {
+        BusState::try_from(self.state)
+    }
+}
+
+/// Liveness and state of one process, every process -> supervisor (about every 100 ms).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("Heartbeat.v1")]
+pub struct Heartbeat {
+    /// Sequence number and clock stamps; `input_time_ns` of the newest input the process
+    /// handled (0 if none), `publish_time_ns` is the heartbeat time.
+    pub stamp: Stamp,
+    /// Errors the process has counted since it started (bad input, failed sends, ...). [1]
+    pub errors: u64,
+    /// Operating-system process id. [-]
+    pub pid: u32,
+    /// Which process this is, a [`ProcessKind`] code. [code]
+    pub kind: u8,
+    /// Its life-cycle state, a [`ProcessState`] code. [code]
+    pub state: u8,
+    /// Always zero. [-]
+    pub reserved: [u8; 2],
+}
+
+impl Heartbeat {
+    /// A heartbeat of process `kind` with id `pid` in `state`, unstamped and with no errors.
+    pub const fn new(kind: ProcessKind, pid: u32, state: ProcessState) -> Self {
+        Self {
+            stamp: Stamp {
+                seq: 0,
+                input_time_ns: 0,
+                publish_time_ns: 0,
+            },
+            errors: 0,
+            pid,
+            kind: kind.code(),
+            state: state.code(),
+            reserved: [0; 2],
+        }
+    }
+
+    /// Which process sent it.
+    ///
+    /// # Errors
+    /// [`UnknownCode`] when `kind` is not a [`ProcessKind`] code.
+    pub fn kind(&self) -> Result<ProcessKind, UnknownCode> {
+        ProcessKind::try_from(self.kind)
+    }
+
+    /// The reported life-cycle state.
+    ///
+    /// # Errors
+    /// [`UnknownCode`] when `state` is not a [`ProcessState`] code.
+    pub fn state(&self) -> Result<ProcessState, UnknownCode> {
+        ProcessState::try_from(self.state)
+    }
+}
+
+macro_rules! impl_message {
+    ($($ty:ident => $topic:ident, $name:literal;)+) => {
+        $(
+            impl Message for $ty {
+                const TOPIC: Topic = Topic::$topic;
+                const TYPE_NAME: &'static str = $name;
+                fn stamp(&self) -> &Stamp {
+                    &self.stamp
+                }
+                fn stamp_mut(&mut self) -> &mut Stamp {
+                    &mut self.stamp
+                }
+            }
+        )+
+    };
+}
+
+impl_message! {
+    TeleopCommand => TeleopCommand, "TeleopCommand.v1";
+    FootTargets => FootTargets, "FootTargets.v1";
+    JointTargets => JointTargets, "JointTargets.v1";
+    ServoFeedback => ServoFeedback, "ServoFeedback.v1";
+    BusStats => BusStats, "BusStats.v1";
+    Heartbeat => Heartbeat, "Heartbeat.v1";
+}
+
+// Layout: the sizes are part of the wire contract between processes. A change here must bump
+// the `type_name` version of the type (and of every type that embeds it).
+macro_rules! assert_layout {
+    ($($ty:ty: size $size:literal, align $align:literal, last $last:ident;)+) => {
+        $(
+            const _: () = assert!(core::mem::size_of::<$ty>() == $size);
+            const _: () = assert!(core::mem::align_of::<$ty>() == $align);
+            // No tail padding: the last field ends where the type ends.
+            const _: () = assert!(
+                core::mem::offset_of!($ty, $last) + size_of_field(|m: &$ty| &m.$last) == $size
+            );
+        )+
+    };
+}
+
+/// Size of the field a projection closure points at (type inference only; never called).
+const fn size_of_field<T, F>(_projection: fn(&T) -> &F) -> usize {
+    core::mem::size_of::<F>()
+}
+
+assert_layout! {
+    Stamp: size 24, align 8, last publish_time_ns;
+    Twist2: size 24, align 8, last yaw_rate;
+    Pose2: size 24, align 8, last yaw;
+    TeleopCommand: size 96, align 8, last reserved;
+    FootTargets: size 368, align 8, last reserved;
+    JointTargets: size 280, align 8, last reserved;
+    ServoFeedback: size 504, align 8, last link;
+    BusStats: size 136, align 8, last reserved;
+    Heartbeat: size 40, align 8, last reserved;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::offset_of;
+
+    #[test]
+    fn every_message_starts_with_its_stamp() {
+        assert_eq!(offset_of!(TeleopCommand, stamp), 0);
+        assert_eq!(offset_of!(FootTargets, stamp), 0);
+        assert_eq!(offset_of!(JointTargets, stamp), 0);
+        assert_eq!(offset_of!(ServoFeedback, stamp), 0);
+        assert_eq!(offset_of!(BusStats, stamp), 0);
+        assert_eq!(offset_of!(Heartbeat, stamp), 0);
+    }
+
+    #[test]
+    fn fields_are_packed_without_implicit_padding() {
+        // Each field starts where the previous one ends.
+        assert_eq!(offset_of!(TeleopCommand, client_seq), 24);
+        assert_eq!(offset_of!(TeleopCommand, gait), 88);
+        assert_eq!(offset_of!(FootTargets, directions), 24 + 144);
+        assert_eq!(offset_of!(FootTargets, velocity), 24 + 288);
+        assert_eq!(offset_of!(FootTargets, odometry), 24 + 312);
+        assert_eq!(offset_of!(FootTargets, stance_mask), 360);
+        assert_eq!(offset_of!(JointTargets, ik_status), 264);
+        assert_eq!(offset_of!(JointTargets, clamp_flags), 270);
+        assert_eq!(offset_of!(ServoFeedback, position_age_us), 144);
+        assert_eq!(offset_of!(ServoFeedback, position), 384);
+        assert_eq!(offset_of!(ServoFeedback, error), 444);
+        assert_eq!(offset_of!(BusStats, cycle_time_last_us), 112);
+        assert_eq!(offset_of!(BusStats, state), 132);
+        assert_eq!(offset_of!(Heartbeat, pid), 32);
+        assert_eq!(offset_of!(Heartbeat, kind), 36);
+    }
+
+    #[test]
+    fn sequencer_counts_from_one_and_carries_the_times() {
+        let mut s = Sequencer::new();
+        assert_eq!(s.last(), 0);
+        let a = s.next(100, 200);
+        let b = s.next(100, 300);
+        assert_eq!(
+            a,
+            Stamp {
+                seq: 1,
+                input_time_ns: 100,
+                publish_time_ns: 200
+            }
+        );
+        assert_eq!((b.seq, b.publish_time_ns), (2, 300));
+        assert_eq!(s.last(), 2);
+    }
+
+    #[test]
+    fn sequencer_never_hands_out_zero() {
+        let mut s = Sequencer { last: u64::MAX };
+        assert_eq!(s.next(0, 0).seq, 1);
+    }
+
+    #[test]
+    fn input_age_needs_an_input_and_a_later_clock() {
+        let stamp = Stamp {
+            seq: 1,
+            input_time_ns: 1_000,
+            publish_time_ns: 2_000,
+        };
+        assert_eq!(stamp.input_age_ns(1_500), Some(500));
+        assert_eq!(stamp.input_age_ns(999), None);
+        assert_eq!(Stamp::default().input_age_ns(5_000), None);
+    }
+
+    #[test]
+    fn finiteness_checks_see_every_number() {
+        let mut cmd = TeleopCommand::default();
+        assert!(cmd.is_finite());
+        cmd.roll = f64::NAN;
+        assert!(!cmd.is_finite());
+
+        let mut feet = FootTargets::default();
+        assert!(feet.is_finite());
+        feet.directions[5][2] = f64::INFINITY;
+        assert!(!feet.is_finite());
+        feet.directions[5][2] = 1.0;
+        feet.odometry.yaw = f64::NAN;
+        assert!(!feet.is_finite());
+
+        let mut joints = JointTargets::default();
+        assert!(joints.is_finite());
+        joints.angles[3][4] = f64::NEG_INFINITY;
+        assert!(!joints.is_finite());
+    }
+
+    #[test]
+    fn coded_fields_decode_and_report_bad_codes() {
+        let joints = JointTargets {
+            ik_status: [0, 1, 2, 0, 9, 0],
+            ..JointTargets::default()
+        };
+        let s = joints.statuses();
+        assert_eq!(s[1], Ok(IkStatus::Clamped));
+        assert_eq!(s[2], Ok(IkStatus::Rejected));
+        assert_eq!(
+            s[4],
+            Err(UnknownCode {
+                kind: "IkStatus",
+                code: 9
+            })
+        );
+
+        let mut feet = FootTargets {
+            stance_mask: 0b10_0101,
+            ..FootTargets::default()
+        };
+        assert!(feet.in_stance(0) && !feet.in_stance(1) && feet.in_stance(2) && feet.in_stance(5));
+        assert!(!feet.in_stance(6), "out of range is not stance");
+        feet.gait = Gait::Wave.code();
+        assert_eq!(feet.gait(), Ok(Gait::Wave));
+
+        let fb = ServoFeedback::default();
+        assert!(fb.links().iter().all(|l| *l == Ok(LinkState::Unknown)));
+        assert!(fb.errors().iter().all(|e| *e == Ok(ServoErrorCode::None)));
+        assert!(fb.position_age_us.iter().all(|&a| a == NOT_AVAILABLE_US));
+
+        let hb = Heartbeat::new(ProcessKind::Ik, 42, ProcessState::Ready);
+        assert_eq!(hb.kind(), Ok(ProcessKind::Ik));
+        assert_eq!(hb.state(), Ok(ProcessState::Ready));
+        assert_eq!(BusStats::default().state(), Ok(BusState::Waiting));
+    }
+
+    #[test]
+    fn clamp_bits_are_distinct() {
+        let mut seen = 0u8;
+        for bit in clamp::JOINT
+            .iter()
+            .chain(&[clamp::REACH, clamp::DEGENERATE])
+        {
+            assert_eq!(bit.count_ones(), 1);
+            assert_eq!(seen & bit, 0);
+            seen |= bit;
+        }
+        assert_eq!(seen, clamp::ALL);
+    }
+}

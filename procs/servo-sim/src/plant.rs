@@ -150,13 +150,13 @@ impl MotorParams {
     pub fn rds3225() -> Self {
         Self {
             supply_v: 6.0,
-            resistance_ohm: 2.6,
+            resistance_ohm: 1.92,
             ke_v_s_per_rad: 0.72,
-            gear_efficiency: 0.75,
+            gear_efficiency: 0.85,
             inertia_kg_m2: 5.7e-3,
             viscous_nm_s_per_rad: 0.004,
-            coulomb_nm: 0.05,
-            static_nm: 0.07,
+            coulomb_nm: 0.03,
+            static_nm: 0.045,
             driver_current_limit_a: 3.0,
             stop_min_deg: 10.0,
             stop_max_deg: 350.0,
@@ -455,7 +455,7 @@ pub const ADC_MAX: u16 = 4095;
 /// `round(4095·(e − zero)/span)` clamped to 0..4095. The sine terms bend the characteristic
 /// into a smooth bow (`s1`) and S-curve (`s2`) of a few degrees, zero at the track's ends, as a
 /// carbon track's resistance varies along it; offset and gain model the mounting and the
-/// track's tolerance. With `|s1|, |s2|` of a few degrees over a 320° track the characteristic
+/// track's tolerance. With `|s1|, |s2|` of a few degrees over a 300° track the characteristic
 /// stays strictly monotonic.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -477,8 +477,8 @@ pub struct Potentiometer {
 impl Default for Potentiometer {
     fn default() -> Self {
         Self {
-            zero_deg: 20.0,
-            span_deg: 320.0,
+            zero_deg: 30.0,
+            span_deg: 300.0,
             offset_deg: 0.0,
             gain: 1.0,
             s1_deg: 0.0,
@@ -489,7 +489,8 @@ impl Default for Potentiometer {
 
 impl Potentiometer {
     /// A servo-specific characteristic drawn from `rng`: offset ±3°, gain ±2 %, bow ±3°,
-    /// S-curve ±2° around the ideal 20°…340° track.
+    /// S-curve ±2° around the ideal 30°…330° track (the same track as
+    /// `servo_fw::Calibration::nominal`).
     pub fn drawn(rng: &mut crate::rng::SplitMix64) -> Self {
         Self {
             offset_deg: 3.0 * rng.symmetric(),

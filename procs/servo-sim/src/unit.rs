@@ -1,0 +1,206 @@
+//! One simulated servo: the unchanged firmware ([`servo_fw::Servo`]) wired to its plant.
+//!
+//! ```text
+//!            on_rx_byte / poll_tx (bus, see bus.rs)
+//!                      │
+//!   ┌──────────────────┴───────────────────┐
+//!   │ servo_fw::Servo<MemStorage>           │ control_step(t, adc, current?, temperature?)
+//!   └──────────────────┬───────────────────┘            ▲            │ motor V
+//!                      │                                 │            ▼
+//!                      │          Potentiometer::adc ◄── Plant ◄── H-bridge (held between steps)
+//! ```
+//!
+//! [`SimServo::control_step`] integrates the plant from the previous control instant to `now`
+//! with the bridge voltage the firmware chose at the previous step (zero-order hold, as the
+//! PWM duty is held for one ADC period), then samples the potentiometer through the ADC, the
+//! current (only when the firmware asks for a sample: the chip converts the current channel
+//! once per `measurement ratio` cycles) and the temperature, and runs one firmware control
+//! step. The temperature stands for the driver's thermal-shutdown sensing (the board has no
+//! other temperature sensor); the plant's winding temperature is used.
+
+use servo_fw::{Calibration, CalibrationPoint, FirmwareConfig, MemStorage, Persistent, Servo};
+
+use crate::plant::{
+    sensed_current_a, Bridge, LoadTorque, MotorParams, ParamError, Plant, Potentiometer,
+};
+
+/// Plant integration sub-step, µs: 20 sub-steps per 2.14 ms control period.
+pub const SUBSTEP_US: u64 = 107;
+
+/// Errors of building a simulated servo.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum UnitError {
+    /// A plant parameter is invalid.
+    Param(ParamError),
+    /// The calibration measured from the potentiometer is unusable.
+    Calibration(servo_fw::CalibrationError),
+    /// The firmware configuration is invalid.
+    Firmware(servo_fw::ConfigError),
+}
+
+impl core::fmt::Display for UnitError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Param(e) => write!(f, "{e}"),
+            Self::Calibration(e) => write!(f, "{e}"),
+            Self::Firmware(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for UnitError {}
+
+impl From<ParamError> for UnitError {
+    fn from(e: ParamError) -> Self {
+        Self::Param(e)
+    }
+}
+
+/// The calibration the thesis's procedure would store for potentiometer `pot`
+/// ([`Potentiometer::calibration_points`] through [`servo_fw::Calibration::new`]).
+///
+/// # Errors
+/// The firmware's calibration error (a characteristic too bent to be monotonic).
+pub fn measured_calibration(
+    pot: &Potentiometer,
+) -> Result<Calibration, servo_fw::CalibrationError> {
+    let pts = pot
+        .calibration_points()
+        .map(|(angle_rad, adc)| CalibrationPoint { angle_rad, adc });
+    Calibration::new(pts)
+}
+
+/// What a simulated servo is built from.
+#[derive(Debug, Clone, Copy)]
+pub struct UnitSpec {
+    /// ID stored in the EEPROM.
+    pub id: u8,
+    /// Baud rate stored in the EEPROM.
+    pub baud: servo_fw::Baud,
+    /// Motor parameters.
+    pub motor: MotorParams,
+    /// Load torque.
+    pub load: LoadTorque,
+    /// Potentiometer characteristic (the calibration is measured from it).
+    pub pot: Potentiometer,
+    /// Start angle, degrees.
+    pub start_angle_deg: f64,
+    /// Firmware configuration (the supply voltage is taken from `motor`).
+    pub firmware: FirmwareConfig,
+}
+
+/// The firmware and the plant of one servo.
+#[derive(Debug, Clone)]
+pub struct SimServo {
+    fw: Servo<MemStorage>,
+    plant: Plant,
+    pot: Potentiometer,
+    bridge: Bridge,
+    last_step_us: Option<u64>,
+    peak_current_a: f64,
+}
+
+impl SimServo {
+    /// Powers a servo up.
+    ///
+    /// # Errors
+    /// [`UnitError`].
+    pub fn new(spec: &UnitSpec) -> Result<Self, UnitError> {
+        spec.pot.validate()?;
+        let plant = Plant::new(spec.motor, spec.load, spec.start_angle_deg)?;
+        let calibration = measured_calibration(&spec.pot).map_err(UnitError::Calibration)?;
+        let storage = MemStorage::with(Persistent {
+            id: spec.id,
+            baud: spec.baud,
+        });
+        let firmware = FirmwareConfig {
+            supply_v: spec.motor.supply_v as f32,
+            ..spec.firmware
+        };
+        let fw = Servo::new(storage, calibration, firmware).map_err(UnitError::Firmware)?;
+        Ok(Self {
+            fw,
+            plant,
+            pot: spec.pot,
+            bridge: Bridge::Coast,
+            last_step_us: None,
+            peak_current_a: 0.0,
+        })
+    }
+
+    /// The firmware.
+    pub fn firmware(&self) -> &Servo<MemStorage> {
+        &self.fw
+    }
+
+    /// The firmware, mutable (the bus feeds it bytes).
+    pub fn firmware_mut(&mut self) -> &mut Servo<MemStorage> {
+        &mut self.fw
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// The plant, mutable (e.g. to change the load).
+    pub fn plant_mut(&mut self) -> &mut Plant {
+        &mut self.plant
+    }
+
+    /// The potentiometer characteristic.
+    pub fn potentiometer(&self) -> &Potentiometer {
+        &self.pot
+    }
+
+    /// The bridge state held until the next control step.
+    pub fn bridge(&self) -> Bridge {
+        self.bridge
+    }
+
+    /// Largest motor current magnitude seen at any plant sub-step so far, A.
+    pub fn peak_current_a(&self) -> f64 {
+        self.peak_current_a
+    }
+
+    /// Clears [`SimServo::peak_current_a`].
+    pub fn reset_peak_current(&mut self) {
+        self.peak_current_a = 0.0;
+    }
+
+    /// Integrates the plant up to `now_us` with the held bridge state, without a control step.
+    pub fn integrate_to(&mut self, now_us: u64) {
+        let Some(last) = self.last_step_us else {
+            self.last_step_us = Some(now_us);
+            return;
+        };
+        let mut t = last;
+        while t < now_us {
+            let h = (now_us - t).min(SUBSTEP_US);
+            self.plant.step(self.bridge, h as f64 * 1e-6);
+            self.peak_current_a = self.peak_current_a.max(self.plant.current_a().abs());
+            t += h;
+        }
+        self.last_step_us = Some(now_us.max(last));
+    }
+
+    /// One control cycle at `now_us`: integrate the plant to now, sample, run the firmware,
+    /// hold its output. Returns the firmware's motor voltage, V.
+    pub fn control_step(&mut self, now_us: u64) -> f32 {
+        self.integrate_to(now_us);
+        let adc = self.pot.adc(self.plant.angle_deg());
+        let current = self
+            .fw
+            .current_sample_due()
+            .then(|| sensed_current_a(self.plant.current_a()) as f32);
+        let temperature = Some(self.plant.temperature_c() as f32);
+        let volts = self.fw.control_step(now_us, adc, current, temperature);
+        self.bridge = if self.fw.motor_enabled() {
+            Bridge::Drive(f64::from(volts))
+        } else {
+            Bridge::Coast
+        };
+        volts
+    }
+}

@@ -12,6 +12,11 @@
 //! amperes), durations are integer µs and clock readings integer ns. Indices follow the legs
 //! (0..6 for legs 1..6 of ARCHITECTURE.md section 4) and, for joints, Θ1..Θ5 (0..5). Servo
 //! index `leg * 5 + joint` is the same order flattened.
+//!
+//! Each field's documentation ends with its unit in brackets: SI units (`[m]`, `[m/s]`,
+//! `[rad]`, `[A]`, `[µs]`, `[ns]`), `[counts]` for servo position counts, `[1]` for counters and
+//! sequence numbers, `[code]` for an enumeration's `u8` code, `[bits]` for a bit set and `[-]`
+//! for values without a unit.
 
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
@@ -50,12 +55,12 @@ pub trait Message: ZeroCopySend + Copy + core::fmt::Debug + Send + 'static {
 #[type_name("Stamp.v1")]
 pub struct Stamp {
     /// Number of this sample from its publisher: 1 for the first sample, +1 for each next one.
-    /// 0 marks a value that was never published. [1]
+    /// 0 marks a value that was never published. `[1]`
     pub seq: u64,
     /// CLOCK_MONOTONIC time at which teleop received the input this sample derives from, in
-    /// ns; 0 when it derives from no teleop input. [ns]
+    /// ns; 0 when it derives from no teleop input. `[ns]`
     pub input_time_ns: u64,
-    /// CLOCK_MONOTONIC time at which this sample was published, in ns. [ns]
+    /// CLOCK_MONOTONIC time at which this sample was published, in ns. `[ns]`
     pub publish_time_ns: u64,
 }
 
@@ -105,11 +110,11 @@ impl Sequencer {
 #[repr(C)]
 #[type_name("Twist2.v1")]
 pub struct Twist2 {
-    /// Forward speed along x of S0. [m/s]
+    /// Forward speed along x of S0. `[m/s]`
     pub vx: f64,
-    /// Sideways speed along y of S0 (left positive). [m/s]
+    /// Sideways speed along y of S0 (left positive). `[m/s]`
     pub vy: f64,
-    /// Turn rate about z of S0 (counter-clockwise positive). [rad/s]
+    /// Turn rate about z of S0 (counter-clockwise positive). `[rad/s]`
     pub yaw_rate: f64,
 }
 
@@ -118,11 +123,11 @@ pub struct Twist2 {
 #[repr(C)]
 #[type_name("Pose2.v1")]
 pub struct Pose2 {
-    /// Position along x of the odometry frame. [m]
+    /// Position along x of the odometry frame. `[m]`
     pub x: f64,
-    /// Position along y of the odometry frame. [m]
+    /// Position along y of the odometry frame. `[m]`
     pub y: f64,
-    /// Heading about z, counter-clockwise from x. [rad]
+    /// Heading about z, counter-clockwise from x. `[rad]`
     pub yaw: f64,
 }
 
@@ -136,25 +141,25 @@ pub struct Pose2 {
 pub struct TeleopCommand {
     /// Sequence number and clock stamps; `input_time_ns` is the receive time of the line.
     pub stamp: Stamp,
-    /// The `seq` field of the client's line, echoed in teleop's status lines. [1]
+    /// The `seq` field of the client's line, echoed in teleop's status lines. `[1]`
     pub client_seq: u64,
-    /// Commanded forward speed along x of S0. [m/s]
+    /// Commanded forward speed along x of S0. `[m/s]`
     pub vx: f64,
-    /// Commanded sideways speed along y of S0. [m/s]
+    /// Commanded sideways speed along y of S0. `[m/s]`
     pub vy: f64,
-    /// Commanded turn rate about z of S0. [rad/s]
+    /// Commanded turn rate about z of S0. `[rad/s]`
     pub yaw_rate: f64,
-    /// Commanded body height above the ground. [m]
+    /// Commanded body height above the ground. `[m]`
     pub height: f64,
-    /// Commanded body yaw Ψ (eq. 6.16). [rad]
+    /// Commanded body yaw Ψ (eq. 6.16). `[rad]`
     pub yaw: f64,
-    /// Commanded body pitch Θ (eq. 6.16). [rad]
+    /// Commanded body pitch Θ (eq. 6.16). `[rad]`
     pub pitch: f64,
-    /// Commanded body roll Φ (eq. 6.16). [rad]
+    /// Commanded body roll Φ (eq. 6.16). `[rad]`
     pub roll: f64,
-    /// Requested gait, a [`Gait`] code. [code]
+    /// Requested gait, a [`Gait`] code. `[code]`
     pub gait: u8,
-    /// Always zero. [-]
+    /// Always zero. `[-]`
     pub reserved: [u8; 7],
 }
 
@@ -193,19 +198,19 @@ impl TeleopCommand {
 pub struct FootTargets {
     /// Sequence number and clock stamps; `input_time_ns` of the teleop command applied.
     pub stamp: Stamp,
-    /// Foot points A of legs 1..6 in the body frame S0, `[leg][x, y, z]`. [m]
+    /// Foot points A of legs 1..6 in the body frame S0, `[leg][x, y, z]`. `[m]`
     pub feet: [[f64; 3]; LEGS],
-    /// Foot directions v of legs 1..6 in S0, unit vectors, `[leg][x, y, z]`. [1]
+    /// Foot directions v of legs 1..6 in S0, unit vectors, `[leg][x, y, z]`. `[1]`
     pub directions: [[f64; 3]; LEGS],
-    /// Body velocity applied in this step (after ramps and limits). [m/s, rad/s]
+    /// Body velocity applied in this step (after ramps and limits). `[m/s, rad/s]`
     pub velocity: Twist2,
-    /// Dead-reckoned body pose, integrated from the applied velocity. [m, rad]
+    /// Dead-reckoned body pose, integrated from the applied velocity. `[m, rad]`
     pub odometry: Pose2,
-    /// Bit `leg` set when that leg is in stance (foot on the ground), clear in swing. [bits]
+    /// Bit `leg` set when that leg is in stance (foot on the ground), clear in swing. `[bits]`
     pub stance_mask: u8,
-    /// Gait in use, a [`Gait`] code. [code]
+    /// Gait in use, a [`Gait`] code. `[code]`
     pub gait: u8,
-    /// Always zero. [-]
+    /// Always zero. `[-]`
     pub reserved: [u8; 6],
 }
 
@@ -258,14 +263,14 @@ pub mod clamp {
 pub struct JointTargets {
     /// Sequence number and clock stamps; `input_time_ns` of the foot targets solved.
     pub stamp: Stamp,
-    /// Joint angles Θ1..Θ5 (ARCHITECTURE.md section 4) of legs 1..6, `[leg][joint]`. [rad]
+    /// Joint angles Θ1..Θ5 (ARCHITECTURE.md section 4) of legs 1..6, `[leg][joint]`. `[rad]`
     pub angles: [[f64; JOINTS_PER_LEG]; LEGS],
     /// IK outcome per leg, an [`IkStatus`] code; a rejected leg repeats its last accepted
-    /// angles. [code]
+    /// angles. `[code]`
     pub ik_status: [u8; LEGS],
-    /// What the IK of each leg clamped, bits of [`clamp`]. [bits]
+    /// What the IK of each leg clamped, bits of [`clamp`]. `[bits]`
     pub clamp_flags: [u8; LEGS],
-    /// Always zero. [-]
+    /// Always zero. `[-]`
     pub reserved: [u8; 4],
 }
 
@@ -288,19 +293,19 @@ impl JointTargets {
 pub struct ServoFeedback {
     /// Sequence number and clock stamps; `input_time_ns` of the joint targets in use.
     pub stamp: Stamp,
-    /// Last current reading (register 10), as the servo sent it. [A]
+    /// Last current reading (register 10), as the servo sent it. `[A]`
     pub current: [f32; SERVOS],
     /// Time from the last position reading to `stamp.publish_time_ns`, saturating;
-    /// [`NOT_AVAILABLE_US`] when never read. [µs]
+    /// [`NOT_AVAILABLE_US`] when never read. `[µs]`
     pub position_age_us: [u32; SERVOS],
     /// Time from the last current reading to `stamp.publish_time_ns`, saturating;
-    /// [`NOT_AVAILABLE_US`] when never read. [µs]
+    /// [`NOT_AVAILABLE_US`] when never read. `[µs]`
     pub current_age_us: [u32; SERVOS],
-    /// Last present position reading (register 3), 0..48496 for 0..360°. [counts]
+    /// Last present position reading (register 3), 0..48496 for 0..360°. `[counts]`
     pub position: [u16; SERVOS],
-    /// Error byte of the servo's last response, a [`ServoErrorCode`] code. [code]
+    /// Error byte of the servo's last response, a [`ServoErrorCode`] code. `[code]`
     pub error: [u8; SERVOS],
-    /// Whether the servo answers, a [`LinkState`] code. [code]
+    /// Whether the servo answers, a [`LinkState`] code. `[code]`
     pub link: [u8; SERVOS],
 }
 
@@ -340,42 +345,42 @@ pub struct BusStats {
     /// Sequence number and clock stamps; `input_time_ns` of the targets in the last target
     /// frame.
     pub stamp: Stamp,
-    /// Completed full-update cycles. [1]
+    /// Completed full-update cycles. `[1]`
     pub cycles: u64,
-    /// Frames sent by the host. [1]
+    /// Frames sent by the host. `[1]`
     pub frames_tx: u64,
-    /// Valid response frames received. [1]
+    /// Valid response frames received. `[1]`
     pub frames_rx: u64,
-    /// Received frames dropped for a bad CRC. [1]
+    /// Received frames dropped for a bad CRC. `[1]`
     pub crc_errors: u64,
-    /// Reads whose response did not arrive in time. [1]
+    /// Reads whose response did not arrive in time. `[1]`
     pub timeouts: u64,
-    /// Reads repeated after a timeout or a bad response. [1]
+    /// Reads repeated after a timeout or a bad response. `[1]`
     pub retries: u64,
-    /// Targets clamped to a joint's limits, or replaced because they were not finite. [1]
+    /// Targets clamped to a joint's limits, or replaced because they were not finite. `[1]`
     pub clamps: u64,
-    /// Frames that broke a timing rule of ARCHITECTURE.md section 7. [1]
+    /// Frames that broke a timing rule of ARCHITECTURE.md section 7. `[1]`
     pub rule_violations: u64,
-    /// Echo mismatches on the 1-wire bus (what was read back differs from what was sent). [1]
+    /// Echo mismatches on the 1-wire bus (what was read back differs from what was sent). `[1]`
     pub collisions: u64,
-    /// Cycles that could not start on time because the previous one overran. [1]
+    /// Cycles that could not start on time because the previous one overran. `[1]`
     pub missed_cycles: u64,
-    /// `stamp.seq` of the joint targets used by the last cycle; 0 before any arrived. [1]
+    /// `stamp.seq` of the joint targets used by the last cycle; 0 before any arrived. `[1]`
     pub targets_seq: u64,
-    /// Duration of the last full-update cycle. [µs]
+    /// Duration of the last full-update cycle. `[µs]`
     pub cycle_time_last_us: u32,
-    /// Shortest cycle so far; [`NOT_AVAILABLE_US`] before the first. [µs]
+    /// Shortest cycle so far; [`NOT_AVAILABLE_US`] before the first. `[µs]`
     pub cycle_time_min_us: u32,
-    /// Longest cycle so far; 0 before the first. [µs]
+    /// Longest cycle so far; 0 before the first. `[µs]`
     pub cycle_time_max_us: u32,
-    /// Mean cycle duration so far; 0 before the first. [µs]
+    /// Mean cycle duration so far; 0 before the first. `[µs]`
     pub cycle_time_mean_us: f32,
     /// From the teleop input of the targets in the last target frame to that frame's first
-    /// byte on the wire; [`NOT_AVAILABLE_US`] when the targets derive from no input. [µs]
+    /// byte on the wire; [`NOT_AVAILABLE_US`] when the targets derive from no input. `[µs]`
     pub input_to_wire_last_us: u32,
-    /// What the bus is doing with the servos, a [`BusState`] code. [code]
+    /// What the bus is doing with the servos, a [`BusState`] code. `[code]`
     pub state: u8,
-    /// Always zero. [-]
+    /// Always zero. `[-]`
     pub reserved: [u8; 3],
 }
 
@@ -424,15 +429,15 @@ pub struct Heartbeat {
     /// Sequence number and clock stamps; `input_time_ns` of the newest input the process
     /// handled (0 if none), `publish_time_ns` is the heartbeat time.
     pub stamp: Stamp,
-    /// Errors the process has counted since it started (bad input, failed sends, ...). [1]
+    /// Errors the process has counted since it started (bad input, failed sends, ...). `[1]`
     pub errors: u64,
-    /// Operating-system process id. [-]
+    /// Operating-system process id. `[-]`
     pub pid: u32,
-    /// Which process this is, a [`ProcessKind`] code. [code]
+    /// Which process this is, a [`ProcessKind`] code. `[code]`
     pub kind: u8,
-    /// Its life-cycle state, a [`ProcessState`] code. [code]
+    /// Its life-cycle state, a [`ProcessState`] code. `[code]`
     pub state: u8,
-    /// Always zero. [-]
+    /// Always zero. `[-]`
     pub reserved: [u8; 2],
 }
 

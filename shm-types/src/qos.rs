@@ -10,17 +10,17 @@ use crate::names::Topic;
 /// Settings of a publish-subscribe service (the iceoryx2 builder setting of the same name).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PubSubQos {
-    /// Samples a publisher keeps for subscribers that connect later. [samples]
+    /// Samples a publisher keeps for subscribers that connect later. `[samples]`
     pub history_size: usize,
-    /// Samples queued per subscriber and publisher before the oldest is overwritten. [samples]
+    /// Samples queued per subscriber and publisher before the oldest is overwritten. `[samples]`
     pub subscriber_max_buffer_size: usize,
-    /// Samples one subscriber may hold at once. [samples]
+    /// Samples one subscriber may hold at once. `[samples]`
     pub subscriber_max_borrowed_samples: usize,
-    /// Publishers that may exist at once. [ports]
+    /// Publishers that may exist at once. `[ports]`
     pub max_publishers: usize,
-    /// Subscribers that may exist at once. [ports]
+    /// Subscribers that may exist at once. `[ports]`
     pub max_subscribers: usize,
-    /// Nodes that may have the service open at once. [nodes]
+    /// Nodes that may have the service open at once. `[nodes]`
     pub max_nodes: usize,
     /// A full subscriber queue drops its oldest sample instead of blocking the publisher.
     pub enable_safe_overflow: bool,
@@ -29,13 +29,13 @@ pub struct PubSubQos {
 /// Settings of an event (wake-up) service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EventQos {
-    /// Notifiers that may exist at once. [ports]
+    /// Notifiers that may exist at once. `[ports]`
     pub max_notifiers: usize,
-    /// Listeners that may exist at once. [ports]
+    /// Listeners that may exist at once. `[ports]`
     pub max_listeners: usize,
-    /// Nodes that may have the service open at once. [nodes]
+    /// Nodes that may have the service open at once. `[nodes]`
     pub max_nodes: usize,
-    /// Largest event id. [1]
+    /// Largest event id. `[1]`
     pub event_id_max_value: usize,
 }
 

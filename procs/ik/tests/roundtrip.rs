@@ -113,9 +113,14 @@ fn assert_round_trip(body: &Body, id: LegId, target: &FootPose) {
     }
 }
 
+/// The robot of the shipped default configuration.
+fn configured_body() -> Body {
+    Body::from_config(&rt_config::Config::default().robot).expect("defaults convert")
+}
+
 #[test]
 fn fk_of_ik_returns_100k_reachable_targets_per_leg() {
-    let body = Body::default_estimate();
+    let body = configured_body();
     let mut rng = Rng(0x5EED_0001);
     for id in LegId::ALL {
         for _ in 0..CASES_PER_LEG {

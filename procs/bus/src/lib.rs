@@ -1,1 +1,100 @@
-//! UART bus scheduler: joint angles -> servo frames; feedback; traces.
+//! The UART bus scheduler of the hexapod: joint angles in, servo frames on one 1-wire
+//! half-duplex line out, feedback and statistics back, and traces of it all.
+//!
+//! # Parts
+//!
+//! - [`schedule`]: the sans-IO scheduler. A state machine with `poll(now) -> Action`; it keeps
+//!   the timing rules, converts joint angles to counts, handles echoes, responses, timeouts and
+//!   retries, and runs the safety states. No clock, no port, no allocation.
+//! - [`trace`]: the trace format of ARCHITECTURE.md section 8, its writer and parser, and a
+//!   checker of CRCs and timing rules. The scheduler runs the same checker online on its own
+//!   frames, so `BusStats::rule_violations` is the verdict `hexapod trace check` would give.
+//! - [`rules`]: the rules themselves and the frame duration at a baud rate.
+//! - [`virtual_time`]: drives the scheduler against a simulated line in virtual time (tests,
+//!   benches, replay), with a small ideal-servo line model.
+//! - [`shell`]: the bus process: a real-time thread that owns the serial port, drives the
+//!   scheduler on CLOCK_MONOTONIC, reads joint targets and publishes feedback, statistics and
+//!   heartbeats over iceoryx2, and records the trace through a lock-free ring.
+//! - [`cli`]: `hexapod proc bus` and `hexapod trace check`.
+//!
+//! All framing comes from `servo_fw::protocol`, the codec the firmware runs.
+//!
+//! # Rules (ARCHITECTURE.md section 7)
+//!
+//! A frame of n bytes lasts n × 10 / baud (at 1 Mbaud a 12-byte target write is 120 µs).
+//!
+//! - At least 180 µs of idle line from the end of any frame (host or servo) to the start of
+//!   the next host frame.
+//! - Per servo, from the end of a host frame to it until the start of the next host frame to
+//!   it: at least 5 ms after a target-position write, 2 ms after any other frame.
+//! - A read holds the line until its response has ended (the gap counts from there) or until
+//!   `response_timeout_us` after the request.
+//!
+//! The scheduler computes each frame's earliest start from these and never sends earlier; the
+//! shell only ever makes frames later.
+//!
+//! # Cycle layout
+//!
+//! A cycle writes every servo's target once, in bus order (leg 1 joint 1 first), plus
+//! `reads_per_cycle` reads rotating over the servos (present position; with `read_current`,
+//! every second pass reads the current instead). A read of servo s goes right after the target
+//! write of servo (s + 17) mod 30: 17 write slots of 300 µs are the first that cover s's 5 ms
+//! busy time after its own write, so the read costs only its own line time and never stalls the
+//! line (a read that wraps into the start of the cycle is still 13 slots = 3.9 ms before s's
+//! next write, above the 2 ms rule). Cycles run back to back.
+//!
+//! ```text
+//!  t (µs)  0    300   600        5100  5400  5700       ...            9000 + reads
+//!          |W1  |W2   |W3  ...   |W18  |W19 R2 |W20 ...        |W30    |W1 (next cycle)
+//!          |<-->|                       |  |<>|
+//!          120 µs frame + 180 µs gap    |  read of servo 2: 100 µs request, the servo's
+//!                                       |  response delay, 110 µs response, 180 µs gap
+//!  servo 2: written at 300..420, busy until 5420; read at ≥ 5400 + (its slot after W19)
+//! ```
+//!
+//! With no reads a cycle is exactly the floor 30 × (120 + 180) µs = 9.0 ms; each read adds
+//! its request, the response delay, its response and one gap (about 0.4 ms at 1 Mbaud).
+//! Failed frames (collision, timeout, CRC error) are retried once at the end of their cycle,
+//! where the rules are enforced by waiting if needed.
+//!
+//! # Echo modes
+//!
+//! - `echo`: every byte sent comes back on the receive line. The scheduler compares the echo
+//!   with what it sent, asynchronously (it does not wait for the echo before timing the next
+//!   frame; the frame's start is the time the write returned, so its computed end is never
+//!   before the real one). A mismatch, or an echo not complete `echo_timeout_us` after the frame
+//!   ended, is a collision: counted, and a failed write is retried. Before a response, the
+//!   request's echo is consumed from the byte stream first.
+//! - `rs485`: the kernel's RS485 mode switches the driver; nothing comes back.
+//! - `none`: a two-wire adapter; nothing comes back.
+//!
+//! # Safety states (ARCHITECTURE.md section 11)
+//!
+//! ```text
+//!   NoTargets ──fresh──► Enabling ──► Enabled ──► Active ◄──fresh── Holding
+//!   (motor-enable 0       (targets,    (targets +    (fresh          (targets older than
+//!    every cycle,          motors      motor-enable  targets)         joint_hold_ms: the
+//!    reads go on)          still off)  1 after each                    last ones again)
+//!       ▲                              servo's busy time)                    │
+//!       └────── MotorsOff ◄──── targets older than motors_off_ms ───────────┘
+//!               (motor-enable 0 every cycle, reads go on; fresh targets → Enabling)
+//! ```
+//!
+//! A sample is fresh when its `seq` differs from the last one. Its angles are converted with
+//! each joint's mapping (`rt_config::JointConfig::theta_to_counts`): out-of-limit angles are
+//! clamped and counted; a NaN or infinite angle is counted and that servo keeps its previous
+//! target (none: it gets no target write), so no NaN or out-of-limit position reaches the
+//! wire. Re-enabling writes the targets a whole cycle before the motors are switched on, so a
+//! servo never powers up towards a stale position.
+//!
+//! # Traces
+//!
+//! With a trace, `TX` lines are the host's frames as sent and `RX` lines the servos'
+//! responses as received (echoes are checked, not recorded); see [`trace`].
+
+pub mod cli;
+pub mod rules;
+pub mod schedule;
+pub mod trace;
+pub mod virtual_time;
+mod wire;

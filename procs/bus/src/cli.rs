@@ -1,0 +1,72 @@
+//! Command-line front ends: `hexapod trace check FILE` and `hexapod proc bus`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Subcommand};
+
+use crate::rules::Rules;
+use crate::trace;
+
+/// `hexapod trace ...`: bus trace tools.
+#[derive(Debug, Clone, Subcommand)]
+pub enum TraceCommand {
+    /// Verify the CRCs and timing rules of a bus trace and print a summary; the exit status
+    /// is non-zero on any violation.
+    Check(CheckArgs),
+}
+
+/// Arguments of `hexapod trace check`.
+#[derive(Debug, Clone, Args)]
+pub struct CheckArgs {
+    /// The trace file (`# hexapod-bus-trace v1 baud=...`).
+    pub file: PathBuf,
+    /// Minimum idle line between frames, µs.
+    #[arg(long, default_value_t = Rules::THESIS.inter_frame_gap_us)]
+    pub gap_us: u32,
+    /// Minimum time after a target write before the next frame to the same servo, µs.
+    #[arg(long, default_value_t = Rules::THESIS.write_busy_us)]
+    pub write_busy_us: u32,
+    /// Minimum time after any other frame before the next frame to the same servo, µs.
+    #[arg(long, default_value_t = Rules::THESIS.other_busy_us)]
+    pub other_busy_us: u32,
+}
+
+impl TraceCommand {
+    /// Runs the command: the summary goes to stdout, errors to stderr. Exit status 0 when
+    /// the trace passes, 1 when it breaks a rule, 2 when it cannot be read or parsed.
+    pub fn run(self) -> ExitCode {
+        match self {
+            TraceCommand::Check(a) => check_file(&a),
+        }
+    }
+}
+
+fn check_file(a: &CheckArgs) -> ExitCode {
+    let text = match std::fs::read_to_string(&a.file) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: cannot read {}: {e}", a.file.display());
+            return ExitCode::from(2);
+        }
+    };
+    let parsed = match trace::parse(&text) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: {}: {e}", a.file.display());
+            return ExitCode::from(2);
+        }
+    };
+    let rules = Rules {
+        inter_frame_gap_us: a.gap_us,
+        write_busy_us: a.write_busy_us,
+        other_busy_us: a.other_busy_us,
+    };
+    let summary = trace::check(&parsed, rules);
+    println!("{}: {summary}", a.file.display());
+    if summary.passed() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    }
+}

@@ -1,0 +1,1601 @@
+//! The sans-IO bus scheduler: a state machine that decides which frame goes on the wire when.
+//!
+//! It owns no port and reads no clock. The shell (or a simulation in virtual time) drives it:
+//!
+//! ```text
+//!   begin_cycle(now, targets) ─┐
+//!                              v
+//!   loop { match poll(now) {
+//!       Transmit(t)   => write t.bytes to the port, then on_transmitted(time the write returned)
+//!       WaitUntil(t)  => sleep until the absolute time t
+//!       WaitRx{deadline} => read the port until bytes arrive or the deadline; on_rx_bytes(bytes, now)
+//!       CycleDone(r)  => publish feedback and statistics; begin_cycle(now, latest targets)
+//!       Idle          => begin_cycle(now, latest targets)
+//!   } }
+//! ```
+//!
+//! All times are microseconds on one monotonic time base chosen by the caller (the shell uses
+//! CLOCK_MONOTONIC, simulations a virtual clock). See the crate documentation for the cycle
+//! layout, the rules and the safety states.
+
+use rt_config::EchoMode;
+use rt_config::JointConfig;
+use servo_fw::protocol::ErrorCode;
+
+use crate::rules::{frame_us, Rules};
+use crate::trace::{CheckConfig, CheckEvent, Checker, Dir};
+use crate::wire::{self, ResponseReceiver, RxEvent, MAX_FRAME_LEN};
+
+/// Most servos one bus drives.
+pub const MAX_SERVOS: usize = 30;
+/// Longest frame plan of one cycle: a primary frame and an extra frame per servo, plus one
+/// retry per servo.
+const MAX_PLAN: usize = 3 * MAX_SERVOS;
+/// Echoes that may be outstanding at once (frames sent whose echo has not fully come back).
+const ECHO_DEPTH: usize = 4;
+/// Wire events buffered for the trace recorder between two drains.
+const TAP_DEPTH: usize = 8;
+
+/// Everything the scheduler needs to know about the line and the policy.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScheduleConfig {
+    /// Line speed, baud.
+    pub baud: u32,
+    /// Spacing rules kept on the line and per servo.
+    pub rules: Rules,
+    /// How the line echoes what the host sends.
+    pub echo: EchoMode,
+    /// A read holds the line until its response ends or this long after the request ended, µs.
+    pub response_timeout_us: u32,
+    /// The echo of a frame must be complete this long after the frame's nominal end, µs, or
+    /// the frame counts as a collision (echo mode only).
+    pub echo_timeout_us: u32,
+    /// Reads added to each cycle, rotating over the servos (at most one per servo a cycle).
+    pub reads_per_cycle: u8,
+    /// Include current reads in the rotation.
+    pub read_current: bool,
+    /// With `read_current`, every `current_every`-th pass of the rotation over the servos reads
+    /// current instead of present position (2: alternate passes).
+    pub current_every: u8,
+    /// How often a failed frame (collision, timeout, CRC error, servo-reported request CRC
+    /// error) is re-queued at the end of its cycle.
+    pub max_retries: u8,
+    /// Joint targets older than this are held (reported as [`SafetyState::Holding`]), µs.
+    pub hold_after_us: u64,
+    /// Joint targets older than this turn the motors off; `None`: hold forever, µs.
+    pub motors_off_after_us: Option<u64>,
+    /// Length of a cycle that has nothing to send (all targets invalid, no reads), µs.
+    pub idle_cycle_us: u64,
+}
+
+impl ScheduleConfig {
+    /// The scheduler settings of a bus and safety configuration.
+    pub fn from_config(bus: &rt_config::BusConfig, safety: &rt_config::SafetyConfig) -> Self {
+        ScheduleConfig {
+            baud: bus.baud,
+            rules: Rules::from(bus),
+            echo: bus.echo,
+            response_timeout_us: bus.response_timeout_us,
+            echo_timeout_us: DEFAULT_ECHO_TIMEOUT_US,
+            reads_per_cycle: bus.reads_per_cycle,
+            read_current: bus.read_current,
+            current_every: 2,
+            max_retries: 1,
+            hold_after_us: u64::from(safety.joint_hold_ms) * 1000,
+            motors_off_after_us: safety
+                .motors_off_enabled
+                .then(|| u64::from(safety.motors_off_ms) * 1000),
+            idle_cycle_us: 9000,
+        }
+    }
+}
+
+/// Default echo timeout, µs: generous, it only bounds how late a missing echo is noticed.
+pub const DEFAULT_ECHO_TIMEOUT_US: u32 = 2000;
+
+impl Default for ScheduleConfig {
+    fn default() -> Self {
+        ScheduleConfig {
+            baud: 1_000_000,
+            rules: Rules::THESIS,
+            echo: EchoMode::Echo,
+            response_timeout_us: 1000,
+            echo_timeout_us: DEFAULT_ECHO_TIMEOUT_US,
+            reads_per_cycle: 2,
+            read_current: true,
+            current_every: 2,
+            max_retries: 1,
+            hold_after_us: 100_000,
+            motors_off_after_us: Some(2_000_000),
+            idle_cycle_us: 9000,
+        }
+    }
+}
+
+/// Errors of the scheduler's API.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum ScheduleError {
+    /// No servos, or more than [`MAX_SERVOS`].
+    ServoCount(usize),
+    /// Two servos share a bus ID, or an ID is the broadcast ID.
+    BadServoId(u8),
+    /// The baud rate is zero.
+    ZeroBaud,
+    /// `begin_cycle` while a cycle is still in progress.
+    CycleInProgress,
+    /// The joint targets hold a different number of angles than there are servos.
+    TargetCount {
+        /// Angles given.
+        given: usize,
+        /// Servos on the bus.
+        servos: usize,
+    },
+}
+
+impl core::fmt::Display for ScheduleError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ScheduleError::ServoCount(n) => {
+                write!(f, "{n} servos configured, expected 1..={MAX_SERVOS}")
+            }
+            ScheduleError::BadServoId(id) => {
+                write!(f, "servo ID {id} is duplicated or the broadcast ID")
+            }
+            ScheduleError::ZeroBaud => f.write_str("baud rate is zero"),
+            ScheduleError::CycleInProgress => f.write_str("a cycle is still in progress"),
+            ScheduleError::TargetCount { given, servos } => {
+                write!(f, "{given} joint angles for {servos} servos")
+            }
+        }
+    }
+}
+
+impl core::error::Error for ScheduleError {}
+
+/// The safety state of the bus (ARCHITECTURE.md section 11).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum SafetyState {
+    /// No joint targets seen yet: the motors are kept off, feedback reads continue.
+    #[default]
+    NoTargets,
+    /// Fresh targets after motors-off: this cycle writes the targets (motors still off).
+    Enabling,
+    /// Second cycle of re-enabling: targets again, plus motor-enable writes placed where each
+    /// servo's busy window after its target write has passed.
+    Enabled,
+    /// Targets fresh; written every cycle.
+    Active,
+    /// Targets stale (older than the hold limit): the last targets are written again.
+    Holding,
+    /// Targets older than the motors-off limit: motor-enable = 0 written every cycle.
+    MotorsOff,
+}
+
+impl SafetyState {
+    /// Short lower-case name, for status lines.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SafetyState::NoTargets => "no-targets",
+            SafetyState::Enabling => "enabling",
+            SafetyState::Enabled => "enabled",
+            SafetyState::Active => "active",
+            SafetyState::Holding => "holding",
+            SafetyState::MotorsOff => "motors-off",
+        }
+    }
+}
+
+/// What a frame does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameKind {
+    /// Write the target position (register 4), counts.
+    Target(u16),
+    /// Write motor enable (register 5).
+    MotorEnable(bool),
+    /// Read the present position (register 3).
+    ReadPosition,
+    /// Read the current (register 10).
+    ReadCurrent,
+}
+
+impl FrameKind {
+    /// True for the reads, which hold the line for a response.
+    pub fn is_read(self) -> bool {
+        matches!(self, FrameKind::ReadPosition | FrameKind::ReadCurrent)
+    }
+
+    /// True for a target-position write (the servo is busy longer afterwards).
+    pub fn is_target_write(self) -> bool {
+        matches!(self, FrameKind::Target(_))
+    }
+
+    /// Length of the request frame on the wire, bytes.
+    pub fn request_len(self) -> usize {
+        match self {
+            FrameKind::Target(_) => 12,
+            FrameKind::MotorEnable(_) => 11,
+            FrameKind::ReadPosition | FrameKind::ReadCurrent => 10,
+        }
+    }
+
+    /// Data bytes of the expected response (reads only).
+    fn response_data_len(self) -> usize {
+        match self {
+            FrameKind::ReadPosition => 2,
+            FrameKind::ReadCurrent => 4,
+            _ => 0,
+        }
+    }
+}
+
+/// Which frame a [`Transmit`] carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameInfo {
+    /// Index of the servo in bus order (0 = leg 1 joint 1).
+    pub servo: u8,
+    /// The servo's bus ID.
+    pub id: u8,
+    /// What the frame does.
+    pub kind: FrameKind,
+    /// 0 for the first attempt, 1.. for retries.
+    pub attempt: u8,
+}
+
+/// A frame to put on the wire now.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Transmit<'a> {
+    /// The encoded frame.
+    pub bytes: &'a [u8],
+    /// What it is.
+    pub frame: FrameInfo,
+    /// The servo will answer (the line is held until the answer or a timeout).
+    pub expects_response: bool,
+}
+
+/// What the shell must do next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Action<'a> {
+    /// Write these bytes now, then report the time with [`Scheduler::on_transmitted`].
+    Transmit(Transmit<'a>),
+    /// Nothing is expected from the line; sleep until this absolute time, then poll.
+    WaitUntil(u64),
+    /// Bytes are expected (an echo or a response): read the port until bytes arrive or the
+    /// deadline passes, hand them to [`Scheduler::on_rx_bytes`], then poll.
+    WaitRx {
+        /// Poll again at this time at the latest.
+        deadline: u64,
+    },
+    /// The cycle is complete. Publish feedback and statistics, then call
+    /// [`Scheduler::begin_cycle`].
+    CycleDone(CycleReport),
+    /// No cycle is in progress: call [`Scheduler::begin_cycle`].
+    Idle,
+}
+
+/// Joint targets handed to [`Scheduler::begin_cycle`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetsIn<'a> {
+    /// Sequence number of the sample; a new value means fresh targets.
+    pub seq: u64,
+    /// CLOCK_MONOTONIC time of the teleop input the targets derive from, ns (0: unknown).
+    pub input_time_ns: u64,
+    /// Joint angles Θ in bus order, radians (one per servo).
+    pub angles_rad: &'a [f64],
+}
+
+/// Cumulative counters since the scheduler was created.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Counters {
+    /// Cycles completed.
+    pub cycles: u64,
+    /// Frames sent.
+    pub frames_tx: u64,
+    /// Valid responses received.
+    pub responses: u64,
+    /// Response frames with a bad CRC.
+    pub crc_errors: u64,
+    /// Reads whose response did not arrive before the timeout.
+    pub timeouts: u64,
+    /// Frames re-queued after a failure.
+    pub retries: u64,
+    /// Joint angles clamped to a joint's limits.
+    pub clamps: u64,
+    /// Joint angles that were NaN or infinite (the servo keeps its previous target).
+    pub invalid_targets: u64,
+    /// Frames that started before the rules allowed (a self-check: the scheduler never plans
+    /// such a frame, so this counts a shell that reports impossible times).
+    pub rule_violations: u64,
+    /// Echo mismatches or missing echoes (echo mode).
+    pub collisions: u64,
+    /// Responses from the wrong servo, of the wrong length, or reporting an error.
+    pub bad_responses: u64,
+    /// Bytes received when no echo or response was expected.
+    pub stray_bytes: u64,
+    /// Wire events lost because the tap was not drained.
+    pub tap_overruns: u64,
+}
+
+/// Summary of one completed cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CycleReport {
+    /// Cycle number, from 0.
+    pub index: u64,
+    /// Start of the cycle's first frame, µs.
+    pub start_us: u64,
+    /// End of the line's last use in this cycle (frame end, response end or timeout), µs.
+    pub end_us: u64,
+    /// Start of this cycle minus the start of the previous one, µs (0 for the first cycle).
+    pub period_us: u64,
+    /// Frames sent.
+    pub frames: u16,
+    /// Target-position writes sent.
+    pub target_writes: u16,
+    /// Reads sent.
+    pub reads: u16,
+    /// Valid responses received.
+    pub responses: u16,
+    /// Safety state the cycle ran in.
+    pub safety: SafetyState,
+    /// `seq` of the targets written (the last fresh sample).
+    pub targets_seq: u64,
+    /// Input-to-wire latency of the cycle's first target write, ns (0: unknown).
+    pub latency_first_ns: u64,
+    /// Largest input-to-wire latency of the cycle's target writes, ns (0: unknown).
+    pub latency_max_ns: u64,
+    /// Largest frame-start lateness in the cycle (time a frame went out after the earliest
+    /// time the rules allowed), µs.
+    pub lateness_max_us: u64,
+}
+
+/// What the scheduler knows about one servo.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ServoState {
+    /// Bus ID.
+    pub id: u8,
+    /// Target position last written or to be written, counts.
+    pub target_counts: Option<u16>,
+    /// Present position from the last position read, counts.
+    pub position_counts: Option<u16>,
+    /// When the position was received, µs.
+    pub position_at_us: u64,
+    /// Current from the last current read, A.
+    pub current_a: Option<f32>,
+    /// When the current was received, µs.
+    pub current_at_us: u64,
+    /// Error code of the last response (0 none, 1 request CRC, 2 protection, 3 invalid).
+    pub error: u8,
+    /// Last valid response from this servo, µs.
+    pub last_response_us: Option<u64>,
+    /// Reads of this servo that timed out in a row.
+    pub consecutive_timeouts: u32,
+}
+
+/// A frame seen on the wire, for the trace recorder: the host's frames as sent (`tx`), the
+/// servos' responses as received (echoes are checked, not recorded).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WireEvent {
+    /// Start of the frame's first byte, µs (responses: estimated as the time the frame was
+    /// complete minus its duration on the wire, but not before the request ended).
+    pub t_us: u64,
+    /// Sent by the host (true) or received (false).
+    pub tx: bool,
+    /// Bytes used in `bytes`.
+    pub len: u8,
+    /// The frame bytes (garbage bytes that formed no frame are recorded as they came).
+    pub bytes: [u8; 32],
+}
+
+impl WireEvent {
+    /// The frame bytes.
+    pub fn frame(&self) -> &[u8] {
+        &self.bytes[..usize::from(self.len)]
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Planned {
+    servo: u8,
+    kind: FrameKind,
+    attempt: u8,
+}
+
+const NO_FRAME: Planned = Planned {
+    servo: 0,
+    kind: FrameKind::ReadPosition,
+    attempt: 0,
+};
+
+#[derive(Debug, Clone, Copy)]
+struct Echo {
+    bytes: [u8; MAX_FRAME_LEN],
+    len: u8,
+    got: u8,
+    mismatch: bool,
+    deadline: u64,
+    frame: Planned,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Idle,
+    Ready,
+    AwaitResponse {
+        frame: Planned,
+        request_end: u64,
+        deadline: u64,
+    },
+}
+
+#[derive(Debug, Clone, Copy)]
+struct ServoSlot {
+    joint: JointConfig,
+    state: ServoState,
+    /// Earliest start of the next frame to this servo.
+    ready_at: u64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct LastTx {
+    start: u64,
+    end: u64,
+    servo: u8,
+}
+
+/// The bus scheduler. See the module documentation for how to drive it.
+#[derive(Debug, Clone)]
+pub struct Scheduler {
+    cfg: ScheduleConfig,
+    n: usize,
+    servos: [ServoSlot; MAX_SERVOS],
+    safety: SafetyState,
+    last_seq: Option<u64>,
+    last_fresh_us: Option<u64>,
+    input_time_ns: u64,
+    plan: [Planned; MAX_PLAN],
+    plan_len: usize,
+    next: usize,
+    read_cursor: u32,
+    phase: Phase,
+    line_free_us: Option<u64>,
+    last_tx: Option<LastTx>,
+    tx_buf: [u8; MAX_FRAME_LEN],
+    echoes: [Echo; ECHO_DEPTH],
+    echo_count: usize,
+    rx: ResponseReceiver,
+    rx_raw: [u8; 32],
+    rx_raw_len: usize,
+    counters: Counters,
+    cycle: CycleReport,
+    cycle_started: bool,
+    cycle_begin_us: u64,
+    prev_cycle_start: Option<u64>,
+    cycle_index: u64,
+    checker: Checker,
+    check_pending: Option<(u64, usize, [u8; MAX_FRAME_LEN])>,
+    wire_frames: usize,
+    tap_on: bool,
+    tap: [WireEvent; TAP_DEPTH],
+    tap_head: usize,
+    tap_len: usize,
+}
+
+impl Scheduler {
+    /// A scheduler for the servos `joints` in bus order (each carries its bus ID and the
+    /// joint-to-counts mapping).
+    ///
+    /// # Errors
+    /// [`ScheduleError::ServoCount`] for no or too many servos, [`ScheduleError::BadServoId`]
+    /// for a duplicated or broadcast ID, [`ScheduleError::ZeroBaud`].
+    pub fn new(cfg: ScheduleConfig, joints: &[JointConfig]) -> Result<Self, ScheduleError> {
+        if joints.is_empty() || joints.len() > MAX_SERVOS {
+            return Err(ScheduleError::ServoCount(joints.len()));
+        }
+        if cfg.baud == 0 {
+            return Err(ScheduleError::ZeroBaud);
+        }
+        for (i, j) in joints.iter().enumerate() {
+            if j.servo_id == wire::BROADCAST_ID
+                || joints[..i].iter().any(|k| k.servo_id == j.servo_id)
+            {
+                return Err(ScheduleError::BadServoId(j.servo_id));
+            }
+        }
+        let blank = ServoSlot {
+            joint: joints[0],
+            state: ServoState::default(),
+            ready_at: 0,
+        };
+        let mut servos = [blank; MAX_SERVOS];
+        for (slot, j) in servos.iter_mut().zip(joints) {
+            slot.joint = *j;
+            slot.state.id = j.servo_id;
+        }
+        let echo = Echo {
+            bytes: [0; MAX_FRAME_LEN],
+            len: 0,
+            got: 0,
+            mismatch: false,
+            deadline: 0,
+            frame: NO_FRAME,
+        };
+        let ev = WireEvent {
+            t_us: 0,
+            tx: false,
+            len: 0,
+            bytes: [0; 32],
+        };
+        Ok(Scheduler {
+            cfg,
+            n: joints.len(),
+            servos,
+            safety: SafetyState::NoTargets,
+            last_seq: None,
+            last_fresh_us: None,
+            input_time_ns: 0,
+            plan: [NO_FRAME; MAX_PLAN],
+            plan_len: 0,
+            next: 0,
+            read_cursor: 0,
+            phase: Phase::Idle,
+            line_free_us: None,
+            last_tx: None,
+            tx_buf: [0; MAX_FRAME_LEN],
+            echoes: [echo; ECHO_DEPTH],
+            echo_count: 0,
+            rx: ResponseReceiver::default(),
+            rx_raw: [0; 32],
+            rx_raw_len: 0,
+            counters: Counters::default(),
+            cycle: CycleReport::default(),
+            cycle_started: false,
+            cycle_begin_us: 0,
+            prev_cycle_start: None,
+            cycle_index: 0,
+            checker: Checker::new(CheckConfig {
+                baud: cfg.baud,
+                rules: cfg.rules,
+            }),
+            check_pending: None,
+            wire_frames: 0,
+            tap_on: false,
+            tap: [ev; TAP_DEPTH],
+            tap_head: 0,
+            tap_len: 0,
+        })
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &ScheduleConfig {
+        &self.cfg
+    }
+
+    /// Number of servos on the bus.
+    pub fn servo_count(&self) -> usize {
+        self.n
+    }
+
+    /// Cumulative counters.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Per-servo state (targets and feedback), in bus order.
+    pub fn servos(&self) -> impl ExactSizeIterator<Item = &ServoState> + '_ {
+        self.servos[..self.n].iter().map(|s| &s.state)
+    }
+
+    /// The state of servo `index` (bus order), if it exists.
+    pub fn servo(&self, index: usize) -> Option<&ServoState> {
+        self.servos[..self.n].get(index).map(|s| &s.state)
+    }
+
+    /// The current safety state.
+    pub fn safety(&self) -> SafetyState {
+        self.safety
+    }
+
+    /// Turns the wire tap on or off. When on, every frame sent and every response received is
+    /// queued as a [`WireEvent`] for [`Scheduler::pop_wire_event`]; drain it after every call,
+    /// or events are lost (counted in [`Counters::tap_overruns`]).
+    pub fn set_wire_tap(&mut self, on: bool) {
+        self.tap_on = on;
+        self.tap_len = 0;
+    }
+
+    /// The oldest queued wire event.
+    pub fn pop_wire_event(&mut self) -> Option<WireEvent> {
+        if self.tap_len == 0 {
+            return None;
+        }
+        let ev = self.tap[self.tap_head];
+        self.tap_head = (self.tap_head + 1) % TAP_DEPTH;
+        self.tap_len -= 1;
+        Some(ev)
+    }
+
+    /// Feeds the online rule checker the host frame sent last (its start is final once the
+    /// shell reported the write or anything else happened since).
+    fn flush_check(&mut self) {
+        if let Some((t, len, bytes)) = self.check_pending.take() {
+            self.check(t, Dir::Tx, &bytes[..len]);
+        }
+    }
+
+    fn check(&mut self, t_us: u64, dir: Dir, bytes: &[u8]) {
+        self.wire_frames += 1;
+        let violations = &mut self.counters.rule_violations;
+        self.checker.feed(self.wire_frames, t_us, dir, bytes, |e| {
+            // Bad frames are counted where they are received (CRC errors); this counter is
+            // for the timing rules.
+            if let CheckEvent::Violation(v) = e {
+                if v.is_timing() {
+                    *violations += 1;
+                }
+            }
+        });
+    }
+
+    /// Records a received frame (or garbage): rule checker and wire tap.
+    fn record_rx(&mut self, t_us: u64, bytes: &[u8]) {
+        self.flush_check();
+        self.check(t_us, Dir::Rx, bytes);
+        self.tap_push(t_us, false, bytes);
+    }
+
+    fn tap_push(&mut self, t_us: u64, tx: bool, bytes: &[u8]) {
+        if !self.tap_on || bytes.is_empty() {
+            return;
+        }
+        if self.tap_len == TAP_DEPTH {
+            self.counters.tap_overruns += 1;
+            self.tap_head = (self.tap_head + 1) % TAP_DEPTH;
+            self.tap_len -= 1;
+        }
+        let mut ev = WireEvent {
+            t_us,
+            tx,
+            len: 0,
+            bytes: [0; 32],
+        };
+        let n = bytes.len().min(ev.bytes.len());
+        ev.bytes[..n].copy_from_slice(&bytes[..n]);
+        ev.len = n as u8;
+        let slot = (self.tap_head + self.tap_len) % TAP_DEPTH;
+        self.tap[slot] = ev;
+        self.tap_len += 1;
+    }
+
+    /// Starts a cycle at `now` with the latest joint targets (`None`: none received yet).
+    ///
+    /// A sample whose `seq` differs from the last one is fresh: its angles are converted to
+    /// counts through each joint's mapping (clamped to the limits, each clamp counted; a NaN
+    /// or infinite angle is counted and the servo keeps its previous target). The age of the
+    /// last fresh sample decides the safety state, which decides the cycle's frames.
+    ///
+    /// # Errors
+    /// [`ScheduleError::CycleInProgress`] when the previous cycle has not finished;
+    /// [`ScheduleError::TargetCount`] when the sample's angle count differs from the servo
+    /// count (the sample is ignored, the cycle is not started).
+    pub fn begin_cycle(
+        &mut self,
+        now: u64,
+        targets: Option<TargetsIn<'_>>,
+    ) -> Result<(), ScheduleError> {
+        if self.phase != Phase::Idle {
+            return Err(ScheduleError::CycleInProgress);
+        }
+        let mut fresh = false;
+        if let Some(t) = targets {
+            if t.angles_rad.len() != self.n {
+                return Err(ScheduleError::TargetCount {
+                    given: t.angles_rad.len(),
+                    servos: self.n,
+                });
+            }
+            if self.last_seq != Some(t.seq) {
+                fresh = true;
+                self.last_seq = Some(t.seq);
+                self.last_fresh_us = Some(now);
+                self.input_time_ns = t.input_time_ns;
+                for (slot, &a) in self.servos[..self.n].iter_mut().zip(t.angles_rad) {
+                    if !a.is_finite() {
+                        self.counters.invalid_targets += 1;
+                        continue;
+                    }
+                    let c = slot.joint.theta_to_counts(a);
+                    if c.clamped {
+                        self.counters.clamps += 1;
+                    }
+                    slot.state.target_counts = Some(c.counts);
+                }
+            }
+        }
+        self.safety = self.next_safety(now, fresh);
+        self.build_plan();
+        self.phase = Phase::Ready;
+        self.cycle = CycleReport {
+            index: self.cycle_index,
+            safety: self.safety,
+            targets_seq: self.last_seq.unwrap_or(0),
+            ..CycleReport::default()
+        };
+        self.cycle_started = false;
+        self.cycle_begin_us = now;
+        Ok(())
+    }
+
+    fn next_safety(&self, now: u64, fresh: bool) -> SafetyState {
+        let Some(t0) = self.last_fresh_us else {
+            return SafetyState::NoTargets;
+        };
+        let age = now.saturating_sub(t0);
+        if self.cfg.motors_off_after_us.is_some_and(|off| age > off) {
+            return SafetyState::MotorsOff;
+        }
+        let running = if age > self.cfg.hold_after_us {
+            SafetyState::Holding
+        } else {
+            SafetyState::Active
+        };
+        match self.safety {
+            SafetyState::NoTargets | SafetyState::MotorsOff => {
+                if fresh {
+                    SafetyState::Enabling
+                } else {
+                    SafetyState::MotorsOff
+                }
+            }
+            SafetyState::Enabling => SafetyState::Enabled,
+            SafetyState::Enabled | SafetyState::Active | SafetyState::Holding => running,
+        }
+    }
+
+    /// Lays out the cycle: the primary frame of every servo in bus order, and each extra
+    /// frame (read or motor enable) of servo s right after the primary of servo (s + K) mod n,
+    /// where K primaries are enough to cover s's busy window after its primary.
+    fn build_plan(&mut self) {
+        let n = self.n;
+        let motors_off = matches!(self.safety, SafetyState::NoTargets | SafetyState::MotorsOff);
+        let primary_kind = |slot: &ServoSlot| -> Option<FrameKind> {
+            if motors_off {
+                Some(FrameKind::MotorEnable(false))
+            } else {
+                slot.state.target_counts.map(FrameKind::Target)
+            }
+        };
+        // Extras by servo index.
+        let mut extras: [Option<FrameKind>; MAX_SERVOS] = [None; MAX_SERVOS];
+        if self.safety == SafetyState::Enabled {
+            for (e, slot) in extras.iter_mut().zip(&self.servos[..n]) {
+                if slot.state.target_counts.is_some() {
+                    *e = Some(FrameKind::MotorEnable(true));
+                }
+            }
+        } else {
+            let reads = usize::from(self.cfg.reads_per_cycle).min(n);
+            let every = u32::from(self.cfg.current_every.max(1));
+            for _ in 0..reads {
+                let c = self.read_cursor;
+                self.read_cursor = self.read_cursor.wrapping_add(1);
+                let servo = (c as usize) % n;
+                let pass = c / n as u32;
+                let current = self.cfg.read_current && pass % every == every - 1;
+                extras[servo] = Some(if current {
+                    FrameKind::ReadCurrent
+                } else {
+                    FrameKind::ReadPosition
+                });
+            }
+        }
+        // K: primaries after servo s's primary before s may be addressed again.
+        let sample = if motors_off {
+            FrameKind::MotorEnable(false)
+        } else {
+            FrameKind::Target(0)
+        };
+        let dur = frame_us(sample.request_len(), self.cfg.baud);
+        let slot_us = dur + u64::from(self.cfg.rules.inter_frame_gap_us);
+        let busy = self.cfg.rules.busy_us(sample.is_target_write());
+        let k = ((busy + dur).div_ceil(slot_us.max(1)) as usize).saturating_sub(1) % n;
+        // Extra of servo s goes after primary p = (s + k) mod n, i.e. s = (p - k) mod n.
+        self.plan_len = 0;
+        self.next = 0;
+        for p in 0..n {
+            if let Some(kind) = primary_kind(&self.servos[p]) {
+                self.push_plan(p, kind, 0);
+            }
+            let s = (p + n - k) % n;
+            if let Some(kind) = extras[s] {
+                self.push_plan(s, kind, 0);
+            }
+        }
+    }
+
+    fn push_plan(&mut self, servo: usize, kind: FrameKind, attempt: u8) -> bool {
+        if self.plan_len == MAX_PLAN {
+            return false;
+        }
+        self.plan[self.plan_len] = Planned {
+            servo: servo as u8,
+            kind,
+            attempt,
+        };
+        self.plan_len += 1;
+        true
+    }
+
+    /// Re-queues a failed frame at the end of the cycle, if it may be retried.
+    fn retry(&mut self, f: Planned) {
+        if self.phase == Phase::Idle || f.attempt >= self.cfg.max_retries {
+            return;
+        }
+        // A target write is retried with the servo's latest target.
+        let kind = match f.kind {
+            FrameKind::Target(_) => match self.servos[usize::from(f.servo)].state.target_counts {
+                Some(c) => FrameKind::Target(c),
+                None => return,
+            },
+            k => k,
+        };
+        if self.push_plan(usize::from(f.servo), kind, f.attempt + 1) {
+            self.counters.retries += 1;
+        }
+    }
+
+    /// Tells the scheduler what to do next at time `now`.
+    pub fn poll(&mut self, now: u64) -> Action<'_> {
+        self.flush_check();
+        self.expire_echoes(now);
+        if let Phase::AwaitResponse {
+            frame, deadline, ..
+        } = self.phase
+        {
+            if now < deadline {
+                return Action::WaitRx { deadline };
+            }
+            self.counters.timeouts += 1;
+            let st = &mut self.servos[usize::from(frame.servo)].state;
+            st.consecutive_timeouts = st.consecutive_timeouts.saturating_add(1);
+            self.flush_rx_garbage(now);
+            self.line_free_us = Some(now);
+            self.phase = Phase::Ready;
+            self.retry(frame);
+        }
+        match self.phase {
+            Phase::Idle => Action::Idle,
+            // Still waiting (only reachable if the deadline handling above changes).
+            Phase::AwaitResponse { deadline, .. } => Action::WaitRx { deadline },
+            Phase::Ready => self.poll_ready(now),
+        }
+    }
+
+    fn earliest_echo_deadline(&self) -> Option<u64> {
+        self.echoes[..self.echo_count]
+            .iter()
+            .map(|e| e.deadline)
+            .min()
+    }
+
+    fn poll_ready(&mut self, now: u64) -> Action<'_> {
+        if self.next >= self.plan_len {
+            if self.plan_len == 0 {
+                let until = self.cycle_begin_us + self.cfg.idle_cycle_us;
+                if now < until {
+                    return Action::WaitUntil(until);
+                }
+            }
+            return Action::CycleDone(self.finish_cycle(now));
+        }
+        let f = self.plan[self.next];
+        let slot = &self.servos[usize::from(f.servo)];
+        let gap = u64::from(self.cfg.rules.inter_frame_gap_us);
+        let earliest = self.line_free_us.map_or(0, |t| t + gap).max(slot.ready_at);
+        if now < earliest {
+            return match self.earliest_echo_deadline() {
+                Some(_) => Action::WaitRx { deadline: earliest },
+                None => Action::WaitUntil(earliest),
+            };
+        }
+        // Emit the frame.
+        let id = slot.state.id;
+        let len = wire::emit(id, f.kind, &mut self.tx_buf);
+        let end = now + frame_us(len, self.cfg.baud);
+        self.next += 1;
+        self.counters.frames_tx += 1;
+        let lateness = now - earliest;
+        self.cycle.lateness_max_us = self.cycle.lateness_max_us.max(lateness);
+        if !self.cycle_started {
+            self.cycle_started = true;
+            self.cycle.start_us = now;
+        }
+        self.cycle.frames = self.cycle.frames.saturating_add(1);
+        match f.kind {
+            FrameKind::Target(_) => {
+                self.cycle.target_writes = self.cycle.target_writes.saturating_add(1);
+                if self.input_time_ns != 0 {
+                    let lat = (now * 1000).saturating_sub(self.input_time_ns);
+                    if self.cycle.latency_first_ns == 0 {
+                        self.cycle.latency_first_ns = lat;
+                    }
+                    self.cycle.latency_max_ns = self.cycle.latency_max_ns.max(lat);
+                }
+            }
+            FrameKind::ReadPosition | FrameKind::ReadCurrent => {
+                self.cycle.reads = self.cycle.reads.saturating_add(1);
+            }
+            FrameKind::MotorEnable(_) => {}
+        }
+        let busy = self.cfg.rules.busy_us(f.kind.is_target_write());
+        self.servos[usize::from(f.servo)].ready_at = end + busy;
+        self.line_free_us = Some(end);
+        self.last_tx = Some(LastTx {
+            start: now,
+            end,
+            servo: f.servo,
+        });
+        if self.cfg.echo == EchoMode::Echo {
+            self.push_echo(len, end, f);
+        }
+        let expects_response = f.kind.is_read();
+        if expects_response {
+            self.rx.reset();
+            self.rx_raw_len = 0;
+            self.phase = Phase::AwaitResponse {
+                frame: f,
+                request_end: end,
+                deadline: end + u64::from(self.cfg.response_timeout_us),
+            };
+        }
+        self.flush_check();
+        self.check_pending = Some((now, len, self.tx_buf));
+        let bytes = self.tx_buf;
+        self.tap_push(now, true, &bytes[..len]);
+        Action::Transmit(Transmit {
+            bytes: &self.tx_buf[..len],
+            frame: FrameInfo {
+                servo: f.servo,
+                id,
+                kind: f.kind,
+                attempt: f.attempt,
+            },
+            expects_response,
+        })
+    }
+
+    fn finish_cycle(&mut self, now: u64) -> CycleReport {
+        self.phase = Phase::Idle;
+        self.counters.cycles += 1;
+        self.cycle_index += 1;
+        if !self.cycle_started {
+            self.cycle.start_us = self.cycle_begin_us;
+        }
+        self.cycle.end_us = self.line_free_us.unwrap_or(now).max(self.cycle.start_us);
+        self.cycle.period_us = self
+            .prev_cycle_start
+            .map_or(0, |p| self.cycle.start_us.saturating_sub(p));
+        self.prev_cycle_start = Some(self.cycle.start_us);
+        self.cycle
+    }
+
+    /// Reports when the write of the last [`Action::Transmit`] returned. If that is later
+    /// than the poll that produced it, the frame's start (and with it the line and servo
+    /// timing) moves to `t`; a time that breaks the rules is counted as a rule violation.
+    pub fn on_transmitted(&mut self, t: u64) {
+        let Some(last) = self.last_tx.take() else {
+            return;
+        };
+        if t <= last.start {
+            return;
+        }
+        let d = t - last.start;
+        let slot = &mut self.servos[usize::from(last.servo)];
+        slot.ready_at += d;
+        if self.line_free_us == Some(last.end) {
+            self.line_free_us = Some(last.end + d);
+        }
+        if let Phase::AwaitResponse {
+            request_end,
+            deadline,
+            frame,
+        } = self.phase
+        {
+            self.phase = Phase::AwaitResponse {
+                frame,
+                request_end: request_end + d,
+                deadline: deadline + d,
+            };
+        }
+        if self.echo_count > 0 {
+            self.echoes[self.echo_count - 1].deadline += d;
+        }
+        // Move the tap's record of the frame, if it is still queued.
+        if self.tap_len > 0 {
+            let i = (self.tap_head + self.tap_len - 1) % TAP_DEPTH;
+            if self.tap[i].tx && self.tap[i].t_us == last.start {
+                self.tap[i].t_us = t;
+            }
+        }
+    }
+
+    fn push_echo(&mut self, len: usize, end: u64, f: Planned) {
+        if self.echo_count == ECHO_DEPTH {
+            // The oldest echo never completed in time: count it as a collision.
+            self.counters.collisions += 1;
+            let old = self.echoes[0].frame;
+            self.echoes.copy_within(1.., 0);
+            self.echo_count -= 1;
+            if !old.kind.is_read() {
+                self.retry(old);
+            }
+        }
+        let e = &mut self.echoes[self.echo_count];
+        e.bytes[..len].copy_from_slice(&self.tx_buf[..len]);
+        e.len = len as u8;
+        e.got = 0;
+        e.mismatch = false;
+        e.deadline = end + u64::from(self.cfg.echo_timeout_us);
+        e.frame = f;
+        self.echo_count += 1;
+    }
+
+    fn expire_echoes(&mut self, now: u64) {
+        while self.echo_count > 0 && self.echoes[0].deadline <= now {
+            let e = self.echoes[0];
+            self.echoes.copy_within(1.., 0);
+            self.echo_count -= 1;
+            self.counters.collisions += 1;
+            if !e.frame.kind.is_read() {
+                self.retry(e.frame);
+            }
+        }
+    }
+
+    /// Hands the scheduler bytes read from the port at `now`.
+    ///
+    /// In echo mode the echoes of frames sent come first and are compared with what was sent
+    /// (a mismatch is a collision; a failed write is retried at the end of the cycle). Bytes
+    /// while a read waits for its response go to the response receiver; any other bytes are
+    /// counted as stray.
+    pub fn on_rx_bytes(&mut self, bytes: &[u8], now: u64) {
+        let mut rest = bytes;
+        while !rest.is_empty() && self.echo_count > 0 {
+            let e = &mut self.echoes[0];
+            let need = usize::from(e.len - e.got);
+            let take = need.min(rest.len());
+            let from = usize::from(e.got);
+            if rest[..take] != e.bytes[from..from + take] {
+                e.mismatch = true;
+            }
+            e.got += take as u8;
+            rest = &rest[take..];
+            if e.got == e.len {
+                let e = *e;
+                self.echoes.copy_within(1.., 0);
+                self.echo_count -= 1;
+                if e.mismatch {
+                    self.counters.collisions += 1;
+                    if !e.frame.kind.is_read() {
+                        self.retry(e.frame);
+                    }
+                }
+            }
+        }
+        if rest.is_empty() {
+            return;
+        }
+        let Phase::AwaitResponse {
+            frame, request_end, ..
+        } = self.phase
+        else {
+            self.counters.stray_bytes += rest.len() as u64;
+            return;
+        };
+        for (i, &b) in rest.iter().enumerate() {
+            if self.rx_raw_len < self.rx_raw.len() {
+                self.rx_raw[self.rx_raw_len] = b;
+                self.rx_raw_len += 1;
+            }
+            match self.rx.push(b) {
+                None => {}
+                Some(RxEvent::CrcError) => self.counters.crc_errors += 1,
+                Some(RxEvent::Frame(r)) if self.accept_response(frame, r, request_end, now) => {
+                    self.counters.stray_bytes += (rest.len() - i - 1) as u64;
+                    return;
+                }
+                Some(RxEvent::Frame(_)) => {}
+            }
+        }
+    }
+
+    /// Handles a parsed response while `frame` waits; true when it ends the wait.
+    fn accept_response(
+        &mut self,
+        frame: Planned,
+        r: wire::Reply,
+        request_end: u64,
+        now: u64,
+    ) -> bool {
+        let frame_len = r.frame_len;
+        let start = now
+            .saturating_sub(frame_us(frame_len, self.cfg.baud))
+            .max(request_end);
+        // Record garbage before the frame, then the frame itself.
+        let raw_len = self.rx_raw_len;
+        if raw_len > frame_len {
+            let mut g = [0u8; 32];
+            g[..raw_len - frame_len].copy_from_slice(&self.rx_raw[..raw_len - frame_len]);
+            self.record_rx(request_end, &g[..raw_len - frame_len]);
+        }
+        let mut fbytes = [0u8; 32];
+        let from = raw_len.saturating_sub(frame_len);
+        fbytes[..raw_len - from].copy_from_slice(&self.rx_raw[from..raw_len]);
+        self.record_rx(start, &fbytes[..raw_len - from]);
+        self.rx_raw_len = 0;
+
+        let idx = usize::from(frame.servo);
+        if r.id != self.servos[idx].state.id {
+            // Another servo answered: keep waiting for the right one.
+            self.counters.bad_responses += 1;
+            return false;
+        }
+        let st = &mut self.servos[idx].state;
+        st.error = r.error as u8;
+        st.last_response_us = Some(now);
+        st.consecutive_timeouts = 0;
+        let want = frame.kind.response_data_len();
+        let data = r.data.as_slice();
+        let mut ok = r.error == ErrorCode::None && data.len() == want;
+        if data.len() == want {
+            match frame.kind {
+                FrameKind::ReadPosition => {
+                    st.position_counts = Some(u16::from_le_bytes([data[0], data[1]]));
+                    st.position_at_us = now;
+                }
+                FrameKind::ReadCurrent => {
+                    let a = f32::from_le_bytes([data[0], data[1], data[2], data[3]]);
+                    if a.is_finite() {
+                        st.current_a = Some(a);
+                        st.current_at_us = now;
+                    } else {
+                        ok = false;
+                    }
+                }
+                _ => {}
+            }
+        }
+        if ok {
+            self.counters.responses += 1;
+            self.cycle.responses = self.cycle.responses.saturating_add(1);
+        } else {
+            self.counters.bad_responses += 1;
+        }
+        self.line_free_us = Some(now.max(request_end));
+        self.phase = Phase::Ready;
+        if r.error == ErrorCode::Crc {
+            self.retry(frame);
+        }
+        true
+    }
+
+    /// On a timeout: records the bytes that formed no frame.
+    fn flush_rx_garbage(&mut self, now: u64) {
+        if self.rx_raw_len > 0 {
+            let mut g = [0u8; 32];
+            let n = self.rx_raw_len;
+            g[..n].copy_from_slice(&self.rx_raw[..n]);
+            let t = now.saturating_sub(frame_us(n, self.cfg.baud));
+            self.record_rx(t, &g[..n]);
+            self.rx_raw_len = 0;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trace::{self, Record, Trace};
+    use crate::virtual_time::{Faults, IdealServos};
+    use servo_fw::registers::Register;
+
+    fn joints() -> Vec<JointConfig> {
+        let cfg = rt_config::Config::default();
+        cfg.robot
+            .legs
+            .iter()
+            .flat_map(|l| l.joints.iter().copied())
+            .collect()
+    }
+
+    fn ids() -> Vec<u8> {
+        joints().iter().map(|j| j.servo_id).collect()
+    }
+
+    struct Rig {
+        s: Scheduler,
+        line: IdealServos,
+        now: u64,
+        events: Vec<WireEvent>,
+        seq: u64,
+        angles: Vec<f64>,
+    }
+
+    impl Rig {
+        fn new(cfg: ScheduleConfig, faults: Faults) -> Self {
+            let mut s = Scheduler::new(cfg, &joints()).unwrap();
+            s.set_wire_tap(true);
+            let line = IdealServos::new(&ids(), cfg.baud, cfg.echo == EchoMode::Echo, 40)
+                .with_faults(faults);
+            Rig {
+                s,
+                line,
+                now: 1000,
+                events: Vec::new(),
+                seq: 1,
+                angles: vec![0.1; 30],
+            }
+        }
+
+        /// One cycle with fresh targets (`fresh`) or the same sample again, or none.
+        fn cycle(&mut self, targets: Option<bool>) -> CycleReport {
+            if targets == Some(true) {
+                self.seq += 1;
+            }
+            let t = targets.map(|_| TargetsIn {
+                seq: self.seq,
+                input_time_ns: 500_000,
+                angles_rad: &self.angles,
+            });
+            // Drain the tap as the shell would, after every step: run_cycle does not, so use
+            // a tap deep enough by draining per cycle via a wrapper line.
+            let r = run_cycle_tapped(
+                &mut self.s,
+                &mut self.line,
+                &mut self.now,
+                t,
+                &mut self.events,
+            );
+            r.unwrap()
+        }
+
+        fn trace(&self) -> Trace {
+            Trace {
+                baud: self.s.config().baud,
+                records: self
+                    .events
+                    .iter()
+                    .enumerate()
+                    .map(|(i, e)| Record {
+                        line: i + 2,
+                        t_us: e.t_us,
+                        dir: if e.tx { trace::Dir::Tx } else { trace::Dir::Rx },
+                        bytes: e.frame().to_vec(),
+                    })
+                    .collect(),
+            }
+        }
+    }
+
+    /// `run_cycle` with the tap drained after every action.
+    fn run_cycle_tapped(
+        s: &mut Scheduler,
+        line: &mut IdealServos,
+        now: &mut u64,
+        targets: Option<TargetsIn<'_>>,
+        out: &mut Vec<WireEvent>,
+    ) -> Result<CycleReport, ScheduleError> {
+        use crate::virtual_time::VirtualLine;
+        s.begin_cycle(*now, targets)?;
+        let mut buf = [0u8; 1];
+        loop {
+            let a = s.poll(*now);
+            let done = match a {
+                Action::Transmit(t) => {
+                    line.send(t.bytes, *now);
+                    None
+                }
+                Action::WaitUntil(t) | Action::WaitRx { deadline: t } => {
+                    let at = line.next_rx_us().filter(|&r| r <= t).unwrap_or(t);
+                    *now = (*now).max(at);
+                    let n = line.advance(*now, &mut buf);
+                    if n > 0 {
+                        s.on_rx_bytes(&buf[..n], *now);
+                    }
+                    None
+                }
+                Action::CycleDone(r) => Some(r),
+                Action::Idle => return Err(ScheduleError::CycleInProgress),
+            };
+            while let Some(e) = s.pop_wire_event() {
+                out.push(e);
+            }
+            if let Some(r) = done {
+                return Ok(r);
+            }
+        }
+    }
+
+    fn no_reads() -> ScheduleConfig {
+        ScheduleConfig {
+            reads_per_cycle: 0,
+            ..ScheduleConfig::default()
+        }
+    }
+
+    #[test]
+    fn thirty_target_writes_reach_the_floor_of_9_ms() {
+        let mut rig = Rig::new(no_reads(), Faults::default());
+        rig.cycle(Some(true)); // enabling: targets
+        rig.cycle(Some(true)); // enabled: targets + motor enable
+        let mut periods = Vec::new();
+        for _ in 0..6 {
+            let r = rig.cycle(Some(true));
+            assert_eq!(r.safety, SafetyState::Active);
+            assert_eq!(r.target_writes, 30);
+            assert_eq!(r.frames, 30);
+            periods.push(r.period_us);
+        }
+        // Back-to-back cycles of 30 × (120 µs frame + 180 µs gap).
+        assert!(periods[1..].iter().all(|&p| p == 9000), "{periods:?}");
+        let c = rig.s.counters();
+        assert_eq!(c.rule_violations, 0);
+        assert_eq!(c.collisions, 0);
+        let summary = trace::check(&rig.trace(), Rules::THESIS);
+        assert!(summary.passed(), "{summary}");
+        assert!(summary.every_servo_every_cycle(), "{summary}");
+    }
+
+    #[test]
+    fn reads_fill_busy_windows_and_feed_back_positions() {
+        let cfg = ScheduleConfig {
+            reads_per_cycle: 6,
+            ..ScheduleConfig::default()
+        };
+        let mut rig = Rig::new(cfg, Faults::default());
+        for _ in 0..40 {
+            rig.cycle(Some(true));
+        }
+        let r = rig.cycle(Some(true));
+        assert_eq!(r.reads, 6);
+        assert_eq!(r.responses, 6);
+        // 6 reads: request 100 µs, 40 µs delay, response 110–130 µs, 180 µs gap after each.
+        assert!(
+            r.period_us > 9000 && r.period_us < 9000 + 6 * 500,
+            "{}",
+            r.period_us
+        );
+        let c = *rig.s.counters();
+        assert_eq!((c.rule_violations, c.timeouts, c.crc_errors), (0, 0, 0));
+        // Every servo was read (7 passes of 30 servos in 41 cycles of 6 reads), and the
+        // position it reported is the target it was sent.
+        for st in rig.s.servos() {
+            assert_eq!(st.position_counts, st.target_counts, "servo {}", st.id);
+            assert!(st.current_a.is_some());
+        }
+        let summary = trace::check(&rig.trace(), Rules::THESIS);
+        assert!(summary.passed(), "{summary}");
+        assert_eq!(summary.totals.answered_reads, summary.totals.reads);
+    }
+
+    #[test]
+    fn every_rule_holds_in_every_mode_with_reads() {
+        for echo in [EchoMode::Echo, EchoMode::Rs485, EchoMode::None] {
+            for reads in [0u8, 1, 2, 13, 30] {
+                let cfg = ScheduleConfig {
+                    reads_per_cycle: reads,
+                    echo,
+                    ..ScheduleConfig::default()
+                };
+                let mut rig = Rig::new(cfg, Faults::default());
+                for _ in 0..12 {
+                    rig.cycle(Some(true));
+                }
+                let summary = trace::check(&rig.trace(), Rules::THESIS);
+                assert!(summary.passed(), "{echo:?} reads {reads}: {summary}");
+                assert!(summary.every_servo_every_cycle());
+                assert_eq!(rig.s.counters().rule_violations, 0);
+                assert_eq!(rig.s.counters().collisions, 0);
+            }
+        }
+    }
+
+    #[test]
+    fn safety_states_follow_the_age_of_the_targets() {
+        let cfg = ScheduleConfig {
+            hold_after_us: 50_000,
+            motors_off_after_us: Some(200_000),
+            ..no_reads()
+        };
+        let mut rig = Rig::new(cfg, Faults::default());
+        // No targets: motors kept off, no target writes.
+        let r = rig.cycle(None);
+        assert_eq!(r.safety, SafetyState::NoTargets);
+        assert_eq!(r.target_writes, 0);
+        assert_eq!(r.frames, 30);
+        // Targets arrive: two cycles to re-enable, targets first.
+        assert_eq!(rig.cycle(Some(true)).safety, SafetyState::Enabling);
+        let before = rig.events.len();
+        let r = rig.cycle(Some(true));
+        assert_eq!(r.safety, SafetyState::Enabled);
+        assert_eq!((r.target_writes, r.frames), (30, 60));
+        let enables = rig.events[before..]
+            .iter()
+            .filter(|e| e.tx && e.frame()[7] == Register::MotorEnable as u8 && e.frame()[8] == 1)
+            .count();
+        assert_eq!(enables, 30);
+        assert_eq!(rig.cycle(Some(true)).safety, SafetyState::Active);
+        // Targets stop: still written while held, then motors off.
+        let mut states = Vec::new();
+        for _ in 0..30 {
+            let r = rig.cycle(Some(false));
+            states.push((r.safety, r.target_writes));
+        }
+        assert!(states.contains(&(SafetyState::Active, 30)));
+        assert!(states.contains(&(SafetyState::Holding, 30)));
+        assert_eq!(*states.last().unwrap(), (SafetyState::MotorsOff, 0));
+        // Fresh targets re-enable.
+        assert_eq!(rig.cycle(Some(true)).safety, SafetyState::Enabling);
+        assert_eq!(rig.cycle(Some(true)).safety, SafetyState::Enabled);
+        assert_eq!(rig.cycle(Some(true)).safety, SafetyState::Active);
+        let summary = trace::check(&rig.trace(), Rules::THESIS);
+        assert!(summary.passed(), "{summary}");
+    }
+
+    #[test]
+    fn out_of_range_angles_are_clamped_and_nan_keeps_the_last_target() {
+        let mut rig = Rig::new(no_reads(), Faults::default());
+        rig.cycle(Some(true));
+        let good = rig.s.servo(0).unwrap().target_counts.unwrap();
+        rig.angles[0] = f64::NAN;
+        rig.angles[1] = 10.0; // far past 315°
+        rig.angles[2] = f64::INFINITY;
+        rig.cycle(Some(true));
+        let c = rig.s.counters();
+        assert_eq!(c.invalid_targets, 2);
+        assert_eq!(c.clamps, 1);
+        assert_eq!(rig.s.servo(0).unwrap().target_counts, Some(good));
+        let (_, hi) = joints()[1].count_limits();
+        assert_eq!(rig.s.servo(1).unwrap().target_counts, Some(hi));
+        // The same sample again is not converted (or counted) again.
+        rig.cycle(Some(false));
+        assert_eq!(rig.s.counters().clamps, 1);
+    }
+
+    #[test]
+    fn a_silent_servo_times_out_holds_the_line_and_is_retried() {
+        let cfg = ScheduleConfig {
+            reads_per_cycle: 30,
+            ..ScheduleConfig::default()
+        };
+        let silent = ids()[4];
+        let mut rig = Rig::new(
+            cfg,
+            Faults {
+                silent_id: Some(silent),
+                ..Faults::default()
+            },
+        );
+        for _ in 0..4 {
+            rig.cycle(Some(true));
+        }
+        let c = *rig.s.counters();
+        // Cycle 2 sends motor enables instead of reads; cycles 1, 3 and 4 read the silent
+        // servo, and retry it once each.
+        assert_eq!(c.timeouts, 6);
+        assert_eq!(c.retries, 3);
+        assert_eq!(c.rule_violations, 0);
+        assert_eq!(rig.s.servo(4).unwrap().consecutive_timeouts, 6);
+        // The frame after each unanswered read starts no earlier than the timeout.
+        let ev = &rig.events;
+        for (i, e) in ev.iter().enumerate() {
+            if e.tx && e.frame()[4] == silent && e.frame()[5] == 0 {
+                let end = e.t_us + frame_us(e.frame().len(), 1_000_000);
+                if let Some(next) = ev.get(i + 1) {
+                    assert!(next.t_us >= end + 1000, "line held until the timeout");
+                }
+            }
+        }
+        let summary = trace::check(&rig.trace(), Rules::THESIS);
+        assert!(summary.passed(), "{summary}");
+    }
+
+    #[test]
+    fn corrupted_responses_count_crc_errors_and_are_retried() {
+        let cfg = ScheduleConfig {
+            reads_per_cycle: 10,
+            ..ScheduleConfig::default()
+        };
+        let mut rig = Rig::new(
+            cfg,
+            Faults {
+                corrupt_every_nth_response: 3,
+                ..Faults::default()
+            },
+        );
+        for _ in 0..10 {
+            rig.cycle(Some(true));
+        }
+        let c = *rig.s.counters();
+        assert!(c.crc_errors > 0);
+        assert_eq!(
+            c.crc_errors, c.timeouts,
+            "each corrupted answer ends in a timeout"
+        );
+        assert!(c.retries > 0);
+        assert_eq!(c.rule_violations, 0);
+        // The trace shows the corrupted frames as bad CRCs, and nothing else.
+        let summary = trace::check(&rig.trace(), Rules::THESIS);
+        assert_eq!(summary.violations.len() as u64, c.crc_errors);
+        assert!(summary.violations.iter().all(|v| matches!(
+            v,
+            trace::Violation::BadCrc {
+                dir: trace::Dir::Rx,
+                ..
+            }
+        )));
+    }
+
+    #[test]
+    fn echo_mismatches_are_collisions_and_writes_are_retried() {
+        let mut rig = Rig::new(
+            no_reads(),
+            Faults {
+                corrupt_every_nth_echo: 7,
+                ..Faults::default()
+            },
+        );
+        for _ in 0..6 {
+            rig.cycle(Some(true));
+        }
+        let c = *rig.s.counters();
+        assert!(c.collisions > 20, "{c:?}");
+        // Every collided write is retried once, unless the retry itself collided again.
+        assert!(c.retries > 0 && c.retries <= c.collisions, "{c:?}");
+        assert_eq!(c.rule_violations, 0);
+        let summary = trace::check(&rig.trace(), Rules::THESIS);
+        assert!(summary.passed(), "{summary}");
+    }
+
+    #[test]
+    fn api_errors() {
+        let j = joints();
+        assert_eq!(
+            Scheduler::new(ScheduleConfig::default(), &[]).unwrap_err(),
+            ScheduleError::ServoCount(0)
+        );
+        let mut dup = j.clone();
+        dup[3].servo_id = dup[2].servo_id;
+        assert_eq!(
+            Scheduler::new(ScheduleConfig::default(), &dup).unwrap_err(),
+            ScheduleError::BadServoId(dup[2].servo_id)
+        );
+        let mut s = Scheduler::new(ScheduleConfig::default(), &j).unwrap();
+        let few = [0.0; 5];
+        assert_eq!(
+            s.begin_cycle(
+                0,
+                Some(TargetsIn {
+                    seq: 1,
+                    input_time_ns: 0,
+                    angles_rad: &few
+                })
+            ),
+            Err(ScheduleError::TargetCount {
+                given: 5,
+                servos: 30
+            })
+        );
+        s.begin_cycle(0, None).unwrap();
+        assert_eq!(s.begin_cycle(0, None), Err(ScheduleError::CycleInProgress));
+    }
+
+    #[test]
+    fn latency_is_measured_from_the_input_time() {
+        let mut rig = Rig::new(no_reads(), Faults::default());
+        let r = rig.cycle(Some(true));
+        // input at 0.5 ms, first frame at the cycle start (µs → ns).
+        assert_eq!(r.latency_first_ns, r.start_us * 1000 - 500_000);
+        assert!(r.latency_max_ns >= r.latency_first_ns + 29 * 300_000);
+    }
+}

@@ -1,0 +1,231 @@
+//! Driving the scheduler in virtual time, without a port or a clock: for tests, benches and
+//! deterministic replay.
+//!
+//! A [`VirtualLine`] stands for everything behind the host's UART: it takes the host's
+//! frames at given times and hands back the bytes the host receives, each at the time its
+//! stop bit ends. [`run_cycle`] plays the part of the bus shell: it performs the scheduler's
+//! actions, jumping the virtual clock straight to the next deadline or received byte.
+//!
+//! [`IdealServos`] is a small line model in this crate (echo of every host byte, an answer to
+//! every read after a fixed delay, optional faults); the servo simulator's `BusSim` (crate
+//! `hexapod-servo-sim`) is the full model with the real firmware, adapted the same way.
+
+use servo_fw::protocol::{Direction, ErrorCode, Operation, Payload, Receiver, Request, Response};
+use servo_fw::registers::Register;
+
+use crate::rules::frame_us;
+use crate::schedule::{Action, CycleReport, ScheduleError, Scheduler, TargetsIn};
+
+/// The line behind the host's UART, in virtual time.
+pub trait VirtualLine {
+    /// The host starts sending `bytes` at `t_us`.
+    fn send(&mut self, bytes: &[u8], t_us: u64);
+    /// When the host receives its next byte (the end of that byte's stop bit), if one is
+    /// on its way.
+    fn next_rx_us(&self) -> Option<u64>;
+    /// Runs the line up to `t_us` and moves the bytes the host has received by then into
+    /// `out`; returns how many (at most `out.len()`, the rest stays queued).
+    fn advance(&mut self, t_us: u64, out: &mut [u8]) -> usize;
+}
+
+/// Runs one complete cycle of `sched` on `line`, starting at `*now` with `targets`, and
+/// leaves `*now` at the time the cycle was done. Received bytes are handed over one at a
+/// time at their arrival times, as a low-latency UART would.
+///
+/// # Errors
+/// The errors of [`Scheduler::begin_cycle`].
+pub fn run_cycle<L: VirtualLine + ?Sized>(
+    sched: &mut Scheduler,
+    line: &mut L,
+    now: &mut u64,
+    targets: Option<TargetsIn<'_>>,
+) -> Result<CycleReport, ScheduleError> {
+    sched.begin_cycle(*now, targets)?;
+    let mut buf = [0u8; 1];
+    loop {
+        match sched.poll(*now) {
+            Action::Transmit(t) => {
+                line.send(t.bytes, *now);
+                sched.on_transmitted(*now);
+            }
+            Action::WaitUntil(t) | Action::WaitRx { deadline: t } => match line.next_rx_us() {
+                Some(rx) if rx <= t => {
+                    *now = (*now).max(rx);
+                    let n = line.advance(*now, &mut buf);
+                    if n > 0 {
+                        sched.on_rx_bytes(&buf[..n], *now);
+                    }
+                }
+                _ => {
+                    *now = (*now).max(t);
+                    let n = line.advance(*now, &mut buf);
+                    if n > 0 {
+                        sched.on_rx_bytes(&buf[..n], *now);
+                    }
+                }
+            },
+            Action::CycleDone(r) => return Ok(r),
+            Action::Idle => return Err(ScheduleError::CycleInProgress),
+        }
+    }
+}
+
+/// Faults [`IdealServos`] can inject.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Faults {
+    /// The servo with this ID never answers.
+    pub silent_id: Option<u8>,
+    /// Every n-th response gets one data byte flipped (bad CRC); 0: never.
+    pub corrupt_every_nth_response: u32,
+    /// Every n-th host frame's echo gets one byte flipped (a collision); 0: never.
+    pub corrupt_every_nth_echo: u32,
+}
+
+/// Ideal servos on an ideal 1-wire line: every host byte is echoed at the end of its stop
+/// bit; a read addressed to a known ID is answered `response_delay_us` after the request
+/// ended, with the last written target as the present position and a fixed current.
+#[derive(Debug, Clone)]
+pub struct IdealServos {
+    baud: u32,
+    echo: bool,
+    response_delay_us: u64,
+    ids: Vec<u8>,
+    targets: Vec<u16>,
+    faults: Faults,
+    rx: Receiver,
+    /// Bytes on their way to the host: (arrival µs, byte), in arrival order.
+    queue: std::collections::VecDeque<(u64, u8)>,
+    host_free_us: u64,
+    responses: u32,
+    frames: u32,
+    /// Frames each servo received, by index of `ids`.
+    pub frames_per_servo: Vec<u32>,
+}
+
+impl IdealServos {
+    /// Servos with these IDs at `baud`, echoing (`echo`) or not, answering after
+    /// `response_delay_us`.
+    pub fn new(ids: &[u8], baud: u32, echo: bool, response_delay_us: u64) -> Self {
+        IdealServos {
+            baud,
+            echo,
+            response_delay_us,
+            ids: ids.to_vec(),
+            targets: vec![24248; ids.len()],
+            faults: Faults::default(),
+            rx: Receiver::new(Direction::Requests),
+            queue: Default::default(),
+            host_free_us: 0,
+            responses: 0,
+            frames: 0,
+            frames_per_servo: vec![0; ids.len()],
+        }
+    }
+
+    /// Sets the faults to inject.
+    pub fn with_faults(mut self, faults: Faults) -> Self {
+        self.faults = faults;
+        self
+    }
+
+    /// Last target written to the servo with this ID.
+    pub fn target_of(&self, id: u8) -> Option<u16> {
+        let i = self.ids.iter().position(|&x| x == id)?;
+        Some(self.targets[i])
+    }
+
+    fn byte_us(&self) -> u64 {
+        frame_us(1, self.baud)
+    }
+
+    fn respond(&mut self, req: Request, t_end: u64) {
+        let Some(i) = self.ids.iter().position(|&x| x == req.id) else {
+            return;
+        };
+        self.frames_per_servo[i] += 1;
+        let data = match req.op {
+            Operation::Write(p) => {
+                if req.register == Register::TargetPosition as u8 && p.len() == 2 {
+                    let b = p.as_slice();
+                    self.targets[i] = u16::from_le_bytes([b[0], b[1]]);
+                }
+                return;
+            }
+            Operation::Read { .. } if Some(req.id) == self.faults.silent_id => return,
+            Operation::Read { .. } if req.register == Register::PresentPosition as u8 => {
+                Payload::from_u16(self.targets[i])
+            }
+            Operation::Read { .. } if req.register == Register::Current as u8 => {
+                Payload::from_f32(0.25)
+            }
+            Operation::Read { .. } => return,
+        };
+        let r = Response {
+            id: req.id,
+            error: ErrorCode::None,
+            data,
+        };
+        let mut buf = [0u8; 16];
+        let Ok(n) = r.emit(&mut buf) else { return };
+        self.responses += 1;
+        let k = self.faults.corrupt_every_nth_response;
+        if k > 0 && self.responses.is_multiple_of(k) {
+            buf[n - 3] ^= 0x5A;
+        }
+        let start = (t_end + self.response_delay_us).max(self.host_free_us);
+        let b = self.byte_us();
+        for (j, &byte) in buf[..n].iter().enumerate() {
+            self.queue.push_back((start + (j as u64 + 1) * b, byte));
+        }
+        self.host_free_us = start + n as u64 * b;
+    }
+}
+
+impl VirtualLine for IdealServos {
+    fn send(&mut self, bytes: &[u8], t_us: u64) {
+        let b = self.byte_us();
+        let start = t_us.max(self.host_free_us);
+        self.frames += 1;
+        let k = self.faults.corrupt_every_nth_echo;
+        let corrupt = k > 0 && self.frames.is_multiple_of(k);
+        for (j, &byte) in bytes.iter().enumerate() {
+            let at = start + (j as u64 + 1) * b;
+            if self.echo {
+                let v = if corrupt && j == bytes.len() / 2 {
+                    byte ^ 0x10
+                } else {
+                    byte
+                };
+                self.queue.push_back((at, v));
+            }
+        }
+        let end = start + bytes.len() as u64 * b;
+        self.host_free_us = end;
+        for &byte in bytes {
+            if let Some(f) = self.rx.push(byte) {
+                if let Ok(req) = Request::parse_bytes(f) {
+                    self.respond(req, end);
+                }
+            }
+        }
+    }
+
+    fn next_rx_us(&self) -> Option<u64> {
+        self.queue.front().map(|&(t, _)| t)
+    }
+
+    fn advance(&mut self, t_us: u64, out: &mut [u8]) -> usize {
+        let mut n = 0;
+        while n < out.len() {
+            match self.queue.front() {
+                Some(&(t, b)) if t <= t_us => {
+                    out[n] = b;
+                    n += 1;
+                    self.queue.pop_front();
+                }
+                _ => break,
+            }
+        }
+        n
+    }
+}

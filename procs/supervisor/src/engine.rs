@@ -61,6 +61,34 @@ impl ProcessState {
     }
 }
 
+/// Phase of the whole supervised set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SupervisorPhase {
+    /// Not launched yet.
+    Idle,
+    /// Starting the entries in order.
+    Launching,
+    /// Every entry was launched.
+    Up,
+    /// Stopping in reverse order.
+    Stopping,
+    /// Everything has exited.
+    Stopped,
+}
+
+impl SupervisorPhase {
+    /// Lower-case name used in the status.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            SupervisorPhase::Idle => "idle",
+            SupervisorPhase::Launching => "launching",
+            SupervisorPhase::Up => "up",
+            SupervisorPhase::Stopping => "stopping",
+            SupervisorPhase::Stopped => "stopped",
+        }
+    }
+}
+
 /// How a child process ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Exit {
@@ -126,6 +154,18 @@ pub enum BeatState {
     Degraded,
     /// Shutting down on its own.
     Stopping,
+}
+
+impl BeatState {
+    /// Lower-case name, as in the heartbeat protocol.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            BeatState::Starting => "starting",
+            BeatState::Ready => "ready",
+            BeatState::Degraded => "degraded",
+            BeatState::Stopping => "stopping",
+        }
+    }
 }
 
 /// One heartbeat as the engine needs it.
@@ -778,6 +818,17 @@ impl Engine {
             }
         }
         next
+    }
+
+    /// Phase of the whole set.
+    pub fn phase(&self) -> SupervisorPhase {
+        match self.global {
+            Global::Idle => SupervisorPhase::Idle,
+            Global::Launching { .. } => SupervisorPhase::Launching,
+            Global::Up => SupervisorPhase::Up,
+            Global::ShuttingDown { .. } => SupervisorPhase::Stopping,
+            Global::Done => SupervisorPhase::Stopped,
+        }
     }
 
     /// Whether every process has exited after a shutdown.

@@ -1,0 +1,41 @@
+//! Helpers for the processes the supervisor starts.
+
+use std::io;
+
+use crate::shell::ENV_SUPERVISOR_PID;
+
+/// Makes the kernel send SIGTERM to this process when its supervisor dies (Linux
+/// `PR_SET_PDEATHSIG`), so that no process of the set outlives a supervisor killed with
+/// SIGKILL. Call it first thing in a process's `run`. Returns `false` (and does nothing)
+/// when the process was not started by a supervisor ([`ENV_SUPERVISOR_PID`] unset or not our
+/// parent's PID at the time of the call).
+///
+/// If the supervisor already died before the call (the process was re-parented), the
+/// process sends SIGTERM to itself, so its normal termination path runs.
+///
+/// # Errors
+/// The OS error of `prctl` or `kill`.
+pub fn die_with_supervisor() -> io::Result<bool> {
+    let Some(supervisor) = std::env::var(ENV_SUPERVISOR_PID)
+        .ok()
+        .and_then(|s| s.parse::<i32>().ok())
+    else {
+        return Ok(false);
+    };
+    rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::TERM))?;
+    let parent = rustix::process::Pid::as_raw(rustix::process::getppid());
+    if parent != supervisor {
+        // Re-parented already: the supervisor is gone (or this is not its child at all, in
+        // which case the variable was inherited by accident and nothing is armed).
+        rustix::process::set_parent_process_death_signal(None)?;
+        if parent == 1 || parent == 0 {
+            rustix::process::kill_process(
+                rustix::process::getpid(),
+                rustix::process::Signal::TERM,
+            )?;
+            return Ok(true);
+        }
+        return Ok(false);
+    }
+    Ok(true)
+}

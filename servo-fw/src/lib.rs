@@ -17,6 +17,30 @@
 //! | [`storage`] | 2.5.1 | ID and baud rate kept across power cycles |
 //! | [`servo`] | all | [`Servo`]: the firmware of one servo, driven by the shell |
 //!
+//! # Wire format and registers
+//!
+//! ```text
+//! request   F8 F0 08 00 | ID | R/W | LEN | REG | DATA (writes: LEN bytes) | CRC lo hi
+//! response  F8 F0 08 00 | ID | ERR | LEN = data + 2 | DATA | CRC lo hi
+//! CRC-16/UMTS over header..data; little-endian values; f32 IEEE-754; ID FE = broadcast
+//! ```
+//!
+//! | no | register | size | access | values |
+//! |---|---|---|---|---|
+//! | 0 | ID | 1 | rw, persistent | 0..=253 |
+//! | 1 | baud rate | 1 | rw, persistent | 0 9600, 1 1M, 2 2M, 3 57600, 4 115200 |
+//! | 2 | response mode | 1 | rw | 0 reads only, 1 always |
+//! | 3 | present position | 2 | read-only | 0..=48496 counts = 0..360° |
+//! | 4 | target position | 2 | rw | 6062 (45°) ..= 42434 (315°) |
+//! | 5 | motor enable | 1 | rw | 0, 1 (1 also clears a protection trip) |
+//! | 6 | profile | 1 | rw | 0 linear, 1 quadratic, 2 cubic |
+//! | 7, 8, 9 | K_P, K_I, K_D | 4 | rw | f32 finite ≥ 0; V/V, 1/s, s |
+//! | 10 | current | 4 | rw | f32 A: read measured, write limit (> 0) |
+//! | 11 | response delay | 1 | rw | 0..=255 × 10 µs |
+//! | 12 | measurement ratio | 1 | rw | 1..=255 position samples per current sample |
+//!
+//! Details and diagrams: [`protocol`], [`registers`].
+//!
 //! # Using it
 //!
 //! ```
@@ -107,6 +131,18 @@
 //! **Bad input.** Garbage, truncated frames, bad CRCs, impossible lengths, unknown registers,
 //! wrong lengths, out-of-range values: each has a documented reaction (error 3 or silence) and
 //! a counter, and changes nothing else. No input panics; numeric outputs are never NaN.
+//!
+//! # Testing
+//!
+//! Unit tests beside the code check reference values (CRC check value, golden frames written
+//! by hand from the architecture document, the spline against SciPy's not-a-knot spline to
+//! 1e-9, each profile's boundary conditions); `tests/firmware.rs` drives whole servos through
+//! the bus rules and runs property tests on random traffic and random register writes. The
+//! crate builds for `thumbv6m-none-eabi` (no `std`). Fuzz targets (cargo-fuzz) live in
+//! `fuzz/`, a separate workspace: `receiver` (both receivers on arbitrary bytes),
+//! `register_write` (arbitrary writes as frames; rejected ones change nothing) and `servo`
+//! (arbitrary mixes of bus bytes, control steps, polls and time). On a stable toolchain:
+//! `cd servo-fw/fuzz && RUSTC_BOOTSTRAP=1 cargo fuzz run receiver -- -max_total_time=60`.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 
 pub mod calibration;

@@ -11,25 +11,23 @@
 //! # Request frame, host to servo
 //!
 //! ```text
-//!  0      4    5      6      7     8          8+n
-//! +------+----+------+------+-----+----------+---------+
-//! |F8F00800| ID | R/W  | LEN  | REG | DATA (n) | CRC lo hi|
-//! +------+----+------+------+-----+----------+---------+
-//!   4 B   1 B   1 B    1 B    1 B   n = LEN    2 B
-//! R/W: 1 = write (n = LEN data bytes follow), 0 = read (LEN = bytes to read, no data)
-//! LEN: 0..=4.  ID FE = broadcast.  Length: 10 + n bytes (a read is 10, a target write 12).
+//! offset 0             4    5      6      7      8            8+n
+//!        +-------------+----+------+------+------+------------+--------+--------+
+//!        | F8 F0 08 00 | ID | R/W  | LEN  | REG  | DATA (n B) | CRC lo | CRC hi |
+//!        +-------------+----+------+------+------+------------+--------+--------+
+//!  R/W  1 = write: n = LEN data bytes follow;  0 = read: LEN = bytes to read, n = 0
+//!  LEN  0..=4;  ID FE = broadcast;  frame length 10 + n (a read: 10, a target write: 12)
 //! ```
 //!
 //! # Response frame, servo to host
 //!
 //! ```text
-//!  0        4    5      6      7          7+n
-//! +--------+----+------+------+----------+---------+
-//! |F8F00800| ID | ERR  | LEN  | DATA (n) | CRC lo hi|
-//! +--------+----+------+------+----------+---------+
-//!   4 B     1 B   1 B    1 B   n = LEN-2   2 B
-//! ERR: 0 none, 1 CRC error in the request, 2 protection tripped, 3 invalid request.
-//! LEN = n + 2 (data plus CRC), 2..=6.  Length: 9 + n bytes.
+//! offset 0             4    5      6      7            7+n
+//!        +-------------+----+------+------+------------+--------+--------+
+//!        | F8 F0 08 00 | ID | ERR  | LEN  | DATA (n B) | CRC lo | CRC hi |
+//!        +-------------+----+------+------+------------+--------+--------+
+//!  ERR  0 none, 1 CRC error in the request, 2 protection tripped, 3 invalid request
+//!  LEN  n + 2 (data plus CRC), 2..=6;  frame length 9 + n
 //! ```
 //!
 //! Multi-byte values are little-endian, floats IEEE-754 binary32. The CRC is CRC-16/UMTS

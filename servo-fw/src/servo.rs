@@ -891,3 +891,16 @@ impl<S: Storage> Servo<S> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::storage::MemStorage;
+
+    /// The SAMD09D14 has 4 KB of SRAM: one servo's state must leave most of it free.
+    #[test]
+    fn state_fits_the_chip() {
+        let size = core::mem::size_of::<Servo<MemStorage>>();
+        assert!(size < 1024, "Servo is {size} bytes");
+    }
+}

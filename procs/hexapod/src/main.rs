@@ -14,7 +14,21 @@ struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
-enum Command {}
+enum Command {
+    /// Run one process of the controller.
+    #[command(subcommand)]
+    Proc(ProcCommand),
+    /// Offline tools for one servo: step response, calibration spline.
+    #[command(subcommand)]
+    Servo(hexapod_servo_sim::cli::ServoCommand),
+}
+
+/// The processes of the controller, each run as its own OS process by the supervisor.
+#[derive(Debug, Subcommand)]
+enum ProcCommand {
+    /// Simulated servos (servo-fw + plant model) behind a pseudo-terminal.
+    ServoSim(hexapod_servo_sim::cli::SimArgs),
+}
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
@@ -27,5 +41,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         None => ExitCode::SUCCESS,
+        Some(Command::Proc(ProcCommand::ServoSim(args))) => {
+            hexapod_servo_sim::cli::run_servo_sim(args)
+        }
+        Some(Command::Servo(cmd)) => hexapod_servo_sim::cli::run_servo(cmd),
     }
 }

@@ -201,6 +201,10 @@ impl BusSim {
                     .and_then(|o| o.start_angle_deg)
                     .unwrap_or(config.start_angle_deg),
                 firmware: FirmwareConfig::default(),
+                eeprom_file: config
+                    .storage_dir
+                    .as_ref()
+                    .map(|d| d.join(format!("servo-{i}.eeprom"))),
             };
             let unit = SimServo::new(&spec).map_err(|e| ConfigError::Invalid {
                 key: format!("servo {i}"),

@@ -23,15 +23,14 @@
 //! load = { constant_nm = 0.2 }
 //! ```
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+use servo_fw::registers::ID_MAX;
 
 use crate::plant::{LoadTorque, MotorParams, ParamError, Potentiometer};
 
 /// The largest number of servos on one bus (IDs 0..=253 are addressable).
 pub const MAX_SERVOS: usize = 254;
-
-/// The largest unicast ID (`FE` is broadcast), as in servo-fw's register 0.
-const ID_MAX: u8 = 0xFD;
 
 /// The baud rates a servo can store (register 1 of servo-fw).
 pub const BAUDS: [u32; 5] = [9_600, 57_600, 115_200, 1_000_000, 2_000_000];
@@ -71,6 +70,9 @@ pub struct SimConfig {
     /// Per-servo overrides.
     #[serde(rename = "servo")]
     pub overrides: Vec<ServoOverride>,
+    /// Directory of the servos' EEPROM files (`servo-<index>.eeprom`); `None` keeps them in
+    /// memory, which replays need.
+    pub storage_dir: Option<PathBuf>,
 }
 
 impl Default for SimConfig {
@@ -84,6 +86,7 @@ impl Default for SimConfig {
             motor: MotorParams::rds3225(),
             load: LoadTorque::default(),
             overrides: Vec::new(),
+            storage_dir: None,
         }
     }
 }
@@ -239,6 +242,75 @@ impl SimConfig {
     }
 }
 
+/// The plant file of `hexapod proc servo-sim --plant FILE`: the physical model only (the
+/// bus-level settings come from the project configuration). Every key optional:
+///
+/// ```toml
+/// start_angle_deg = 180.0
+/// [motor]            # MotorParams fields
+/// resistance_ohm = 2.0
+/// [load]             # LoadTorque fields, every servo
+/// gravity_nm = 0.3
+/// [[servo]]          # ServoOverride, by bus index
+/// index = 0
+/// potentiometer = { s1_deg = 4.0 }
+/// ```
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlantFile {
+    /// Start angle of every servo, degrees.
+    pub start_angle_deg: Option<f64>,
+    /// Motor parameters (fields not given keep the RDS3225 defaults).
+    pub motor: Option<MotorParams>,
+    /// Load torque of every servo.
+    pub load: Option<LoadTorque>,
+    /// Per-servo overrides.
+    #[serde(rename = "servo")]
+    pub overrides: Vec<ServoOverride>,
+}
+
+impl PlantFile {
+    /// Parses a TOML document; `file` names it in errors.
+    ///
+    /// # Errors
+    /// [`ConfigError::Parse`].
+    pub fn from_toml_str(text: &str, file: &str) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.into(),
+            reason: e.to_string(),
+        })
+    }
+
+    /// Reads and parses a TOML file.
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+            file: file.clone(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &file)
+    }
+
+    /// Applies what the file states to `cfg` (validate `cfg` afterwards).
+    pub fn apply_to(&self, cfg: &mut SimConfig) {
+        if let Some(a) = self.start_angle_deg {
+            cfg.start_angle_deg = a;
+        }
+        if let Some(m) = self.motor {
+            cfg.motor = m;
+        }
+        if let Some(l) = self.load {
+            cfg.load = l;
+        }
+        if !self.overrides.is_empty() {
+            cfg.overrides = self.overrides.clone();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -281,6 +353,27 @@ load = { constant_nm = 0.2 }
         );
         assert_eq!(cfg.override_of(3).unwrap().start_angle_deg, Some(90.0));
         assert!(cfg.override_of(2).is_none());
+    }
+
+    #[test]
+    fn a_plant_file_changes_only_what_it_states() {
+        let pf = PlantFile::from_toml_str(
+            "[motor]\nresistance_ohm = 2.5\n[[servo]]\nindex = 1\nstart_angle_deg = 90.0",
+            "plant.toml",
+        )
+        .unwrap();
+        let mut cfg = SimConfig {
+            servos: 4,
+            seed: 7,
+            ..SimConfig::default()
+        };
+        pf.apply_to(&mut cfg);
+        assert_eq!(cfg.motor.resistance_ohm, 2.5);
+        assert_eq!(cfg.motor.supply_v, 6.0);
+        assert_eq!((cfg.servos, cfg.seed), (4, 7));
+        assert_eq!(cfg.override_of(1).unwrap().start_angle_deg, Some(90.0));
+        cfg.validate().unwrap();
+        assert!(PlantFile::from_toml_str("servos = 3", "p").is_err());
     }
 
     #[test]

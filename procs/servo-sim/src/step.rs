@@ -182,6 +182,7 @@ pub fn simulate_step(spec: &StepSpec) -> Result<StepResponse, StepError> {
         pot: spec.pot,
         start_angle_deg: spec.from_deg,
         firmware: FirmwareConfig::default(),
+        eeprom_file: None,
     };
     let mut servo = SimServo::new(&unit).map_err(StepError::Unit)?;
 
@@ -295,4 +296,136 @@ pub fn simulate_step(spec: &StepSpec) -> Result<StepResponse, StepError> {
         overshoot_deg,
         settling_time_s,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    //! The thesis's observations of fig. 2.7 (2.4.3), with the firmware's own PID.
+    use super::*;
+
+    fn step(kp: f32, limit: f32) -> StepResponse {
+        let spec = StepSpec {
+            gains: PidGains {
+                kp,
+                ..PidGains::THESIS
+            },
+            current_limit_a: limit,
+            ..StepSpec::default()
+        };
+        simulate_step(&spec).unwrap()
+    }
+
+    #[test]
+    fn thesis_fig_2_7_kp_4_moves_90_degrees_without_reaching_2_5_a() {
+        let r = step(4.0, 2.5);
+        assert!(!r.tripped);
+        assert!(r.peak_current_a < 2.2, "peak {}", r.peak_current_a);
+        assert!(r.overshoot_deg < 0.5, "overshoot {}", r.overshoot_deg);
+        // 90 % of the step in about 0.7 s (the loop is soft: 2.5 V/rad at K_P = 4 with the
+        // error in volts at the ADC), within 5° of the target by the end of the second.
+        let t90 = r
+            .samples
+            .iter()
+            .find(|s| s.position_deg >= 135.0 + 0.9 * 90.0)
+            .unwrap()
+            .t_s;
+        assert!(t90 < 0.8, "t90 {t90}");
+        let last = r.samples.last().unwrap();
+        assert!(
+            (last.position_deg - 225.0).abs() < 5.0,
+            "end {}",
+            last.position_deg
+        );
+        assert_eq!(r.samples.len(), 468); // 1 s of 2.14 ms cycles
+    }
+
+    #[test]
+    fn the_p_loop_comes_to_rest_inside_the_friction_dead_band() {
+        // Coulomb friction (0.03 N·m) needs 0.05 A, i.e. about 0.1 V: at 2.5 V/rad that is an
+        // error of about 2°, which K_I = 0.0001 /s does not integrate away.
+        let spec = StepSpec {
+            seconds: 4.0,
+            ..StepSpec::default()
+        };
+        let r = simulate_step(&spec).unwrap();
+        let last = r.samples.last().unwrap();
+        let err = 225.0 - last.position_deg;
+        assert!(err > 0.5 && err < 3.0, "error {err}");
+        let before = &r.samples[r.samples.len() - 50];
+        assert!(
+            (last.position_deg - before.position_deg).abs() < 0.05,
+            "at rest"
+        );
+    }
+
+    #[test]
+    fn thesis_fig_2_7_the_peak_current_reaches_2_5_a_at_kp_5_1() {
+        // Protection out of the way to see the current the gain asks for.
+        let peaks: Vec<f64> = [2.5, 4.0, 4.6, 5.1, 6.0]
+            .iter()
+            .map(|&kp| step(kp, 100.0).peak_current_a)
+            .collect();
+        assert!(peaks.windows(2).all(|w| w[1] > w[0]), "{peaks:?}");
+        assert!((peaks[3] - 2.5).abs() < 0.06, "K_P = 5.1: {}", peaks[3]);
+        assert!(peaks[2] < 2.45, "K_P = 4.6: {}", peaks[2]);
+        assert!(peaks[4] > 2.5, "K_P = 6: {}", peaks[4]);
+    }
+
+    #[test]
+    fn above_kp_5_1_the_firmware_protection_trips() {
+        assert!(!step(5.1, 2.5).tripped);
+        let r = step(6.0, 2.5);
+        assert!(r.tripped);
+        // Motor off: the firmware commands 0 V from the trip on.
+        assert_eq!(r.samples.last().unwrap().voltage_v, 0.0);
+    }
+
+    #[test]
+    fn an_isolated_write_moves_along_the_200_ms_profile() {
+        let spec = StepSpec {
+            target_period_us: None,
+            ..StepSpec::default()
+        };
+        let r = simulate_step(&spec).unwrap();
+        // The set point reaches the target at T = 200 ms (within a control cycle).
+        let at = r
+            .samples
+            .iter()
+            .find(|s| (s.set_point_deg - 225.0).abs() < 1e-3)
+            .unwrap()
+            .t_s;
+        assert!((at - 0.2).abs() < 0.003, "{at}");
+        assert!(r.peak_current_a < step(4.0, 2.5).peak_current_a);
+    }
+
+    #[test]
+    fn bad_specs_are_rejected() {
+        let bad = StepSpec {
+            to_deg: 10.0,
+            ..StepSpec::default()
+        };
+        assert_eq!(simulate_step(&bad), Err(StepError::Angle(10.0)));
+        let bad = StepSpec {
+            from_deg: f64::NAN,
+            ..StepSpec::default()
+        };
+        assert!(matches!(simulate_step(&bad), Err(StepError::Angle(_))));
+        let bad = StepSpec {
+            seconds: 0.0,
+            ..StepSpec::default()
+        };
+        assert_eq!(simulate_step(&bad), Err(StepError::Seconds(0.0)));
+        // A gain the register file rejects (negative) is reported, not simulated.
+        let bad = StepSpec {
+            gains: PidGains {
+                kp: -1.0,
+                ..PidGains::THESIS
+            },
+            ..StepSpec::default()
+        };
+        assert_eq!(
+            simulate_step(&bad),
+            Err(StepError::Setup(Register::Kp as u8))
+        );
+    }
 }

@@ -4,7 +4,7 @@
 //!            on_rx_byte / poll_tx (bus, see bus.rs)
 //!                      │
 //!   ┌──────────────────┴───────────────────┐
-//!   │ servo_fw::Servo<MemStorage>           │ control_step(t, adc, current?, temperature?)
+//!   │ servo_fw::Servo<SimStorage>          │ control_step(t, adc, current?, temperature?)
 //!   └──────────────────┬───────────────────┘            ▲            │ motor V
 //!                      │                                 │            ▼
 //!                      │          Potentiometer::adc ◄── Plant ◄── H-bridge (held between steps)
@@ -15,10 +15,17 @@
 //! PWM duty is held for one ADC period), then samples the potentiometer through the ADC, the
 //! current (only when the firmware asks for a sample: the chip converts the current channel
 //! once per `measurement ratio` cycles) and the temperature, and runs one firmware control
-//! step. The temperature stands for the driver's thermal-shutdown sensing (the board has no
+//! step. The current conversion is modelled as started right after the PWM update, so the
+//! sample handed to a control step is the current one sub-step (107 µs) after the previous
+//! update: where a voltage step's current peaks, before the back EMF builds up. (Sampling at
+//! the end of the period would read about 8 % less in a step response.) The temperature stands for the driver's thermal-shutdown sensing (the board has no
 //! other temperature sensor); the plant's winding temperature is used.
 
+use std::path::PathBuf;
+
 use servo_fw::{Calibration, CalibrationPoint, FirmwareConfig, MemStorage, Persistent, Servo};
+
+use crate::eeprom::SimStorage;
 
 use crate::plant::{
     sensed_current_a, Bridge, LoadTorque, MotorParams, ParamError, Plant, Potentiometer,
@@ -37,6 +44,8 @@ pub enum UnitError {
     Calibration(servo_fw::CalibrationError),
     /// The firmware configuration is invalid.
     Firmware(servo_fw::ConfigError),
+    /// The EEPROM file could not be created.
+    Eeprom(std::io::ErrorKind),
 }
 
 impl core::fmt::Display for UnitError {
@@ -45,6 +54,7 @@ impl core::fmt::Display for UnitError {
             Self::Param(e) => write!(f, "{e}"),
             Self::Calibration(e) => write!(f, "{e}"),
             Self::Firmware(e) => write!(f, "{e}"),
+            Self::Eeprom(e) => write!(f, "cannot create the EEPROM file: {e}"),
         }
     }
 }
@@ -72,7 +82,7 @@ pub fn measured_calibration(
 }
 
 /// What a simulated servo is built from.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct UnitSpec {
     /// ID stored in the EEPROM.
     pub id: u8,
@@ -88,17 +98,23 @@ pub struct UnitSpec {
     pub start_angle_deg: f64,
     /// Firmware configuration (the supply voltage is taken from `motor`).
     pub firmware: FirmwareConfig,
+    /// File holding the EEPROM; `None` keeps it in memory. An existing file's ID and baud
+    /// win over `id` and `baud`.
+    pub eeprom_file: Option<PathBuf>,
 }
 
 /// The firmware and the plant of one servo.
 #[derive(Debug, Clone)]
 pub struct SimServo {
-    fw: Servo<MemStorage>,
+    fw: Servo<SimStorage>,
     plant: Plant,
     pot: Potentiometer,
     bridge: Bridge,
     last_step_us: Option<u64>,
     peak_current_a: f64,
+    /// The current-channel conversion: taken just after the PWM update, A (magnitude).
+    current_sample_a: f64,
+    sample_armed: bool,
 }
 
 impl SimServo {
@@ -110,10 +126,16 @@ impl SimServo {
         spec.pot.validate()?;
         let plant = Plant::new(spec.motor, spec.load, spec.start_angle_deg)?;
         let calibration = measured_calibration(&spec.pot).map_err(UnitError::Calibration)?;
-        let storage = MemStorage::with(Persistent {
+        let initial = Persistent {
             id: spec.id,
             baud: spec.baud,
-        });
+        };
+        let storage = match &spec.eeprom_file {
+            None => SimStorage::Mem(MemStorage::with(initial)),
+            Some(path) => {
+                SimStorage::file(path, initial).map_err(|e| UnitError::Eeprom(e.kind()))?
+            }
+        };
         let firmware = FirmwareConfig {
             supply_v: spec.motor.supply_v as f32,
             ..spec.firmware
@@ -126,16 +148,18 @@ impl SimServo {
             bridge: Bridge::Coast,
             last_step_us: None,
             peak_current_a: 0.0,
+            current_sample_a: 0.0,
+            sample_armed: false,
         })
     }
 
     /// The firmware.
-    pub fn firmware(&self) -> &Servo<MemStorage> {
+    pub fn firmware(&self) -> &Servo<SimStorage> {
         &self.fw
     }
 
     /// The firmware, mutable (the bus feeds it bytes).
-    pub fn firmware_mut(&mut self) -> &mut Servo<MemStorage> {
+    pub fn firmware_mut(&mut self) -> &mut Servo<SimStorage> {
         &mut self.fw
     }
 
@@ -179,7 +203,12 @@ impl SimServo {
         while t < now_us {
             let h = (now_us - t).min(SUBSTEP_US);
             self.plant.step(self.bridge, h as f64 * 1e-6);
-            self.peak_current_a = self.peak_current_a.max(self.plant.current_a().abs());
+            let i = self.plant.current_a().abs();
+            self.peak_current_a = self.peak_current_a.max(i);
+            if self.sample_armed {
+                self.current_sample_a = i;
+                self.sample_armed = false;
+            }
             t += h;
         }
         self.last_step_us = Some(now_us.max(last));
@@ -193,7 +222,7 @@ impl SimServo {
         let current = self
             .fw
             .current_sample_due()
-            .then(|| sensed_current_a(self.plant.current_a()) as f32);
+            .then(|| sensed_current_a(self.current_sample_a) as f32);
         let temperature = Some(self.plant.temperature_c() as f32);
         let volts = self.fw.control_step(now_us, adc, current, temperature);
         self.bridge = if self.fw.motor_enabled() {
@@ -201,6 +230,7 @@ impl SimServo {
         } else {
             Bridge::Coast
         };
+        self.sample_armed = true;
         volts
     }
 }

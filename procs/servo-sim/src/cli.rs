@@ -1,0 +1,390 @@
+//! Command-line entry points: `hexapod proc servo-sim` and `hexapod servo step|spline`.
+//!
+//! The binary parses [`SimArgs`] / [`ServoCommand`] with clap and calls [`run_servo_sim`] /
+//! [`run_servo`]; everything else happens here.
+//!
+//! # `hexapod proc servo-sim`
+//!
+//! Settings come from, in rising precedence: the project configuration (rt-config, resolved
+//! as every process does: `--config FILE`, `$HEXAPOD_CONFIG`, `./hexapod.toml`, built-in
+//! defaults; keys `servo_sim.*` and `bus.baud`), the plant file (`--plant FILE`, a
+//! [`PlantFile`]: motor parameters, loads, per-servo overrides), and the flags `--link`,
+//! `--servos`, `--baud`, `--seed`.
+//!
+//! It stops cleanly on SIGINT or SIGTERM (the link is removed) and prints the per-servo
+//! counters to stderr then; SIGUSR1 prints them while it runs (`kill -USR1 <pid>`). Signals
+//! are caught with `signal-hook`'s flag API, which sets an atomic from the handler and is
+//! safe Rust (rustix offers no safe `sigaction`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use servo_fw::spline::CubicSpline;
+use servo_fw::{PidGains, ProfileKind};
+
+use crate::config::{ConfigError, PlantFile, SimConfig};
+use crate::plant::{LoadTorque, MotorParams};
+use crate::shell::{self, ShellFlags, ShellOptions};
+use crate::step::{simulate_step, StepResponse, StepSpec};
+
+/// `hexapod proc servo-sim`: simulated servos behind a pseudo-terminal.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SimArgs {
+    /// Symbolic link to make to the pty's slave (default: `servo_sim.link_path`).
+    #[arg(long)]
+    pub link: Option<PathBuf>,
+    /// Number of servos (default: `servo_sim.servo_count`).
+    #[arg(long)]
+    pub servos: Option<usize>,
+    /// Baud rate stored in the servos and set on the pty (default: `bus.baud`).
+    #[arg(long)]
+    pub baud: Option<u32>,
+    /// Seed of the servo-to-servo variation (default: `servo_sim.seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Project configuration file (default: `$HEXAPOD_CONFIG`, `./hexapod.toml`, built-in).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Plant model file: `[motor]`, `[load]`, `[[servo]]` overrides (see the crate docs).
+    #[arg(long)]
+    pub plant: Option<PathBuf>,
+}
+
+/// `hexapod servo ...`: offline tools for one servo.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum ServoCommand {
+    /// Simulate a step response with the firmware's PID (like thesis fig. 2.7).
+    Step(StepArgs),
+    /// Evaluate the calibration spline through seven points (thesis 2.4.4).
+    Spline(SplineArgs),
+}
+
+/// `hexapod servo step`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct StepArgs {
+    /// Proportional gain(s), comma separated: one curve each (K_P in V/V, servo-fw units).
+    #[arg(long, value_delimiter = ',', default_value = "4")]
+    pub kp: Vec<f32>,
+    /// Integral gain, 1/s.
+    #[arg(long, default_value_t = PidGains::THESIS.ki)]
+    pub ki: f32,
+    /// Derivative gain, s.
+    #[arg(long, default_value_t = PidGains::THESIS.kd)]
+    pub kd: f32,
+    /// Start angle, degrees (45..315).
+    #[arg(long, default_value_t = 135.0)]
+    pub from_deg: f64,
+    /// Target angle, degrees (45..315).
+    #[arg(long, default_value_t = 225.0)]
+    pub to_deg: f64,
+    /// Record length after the step, s.
+    #[arg(long, default_value_t = 1.0)]
+    pub seconds: f64,
+    /// Motion profile (register 6): 0 linear, 1 quadratic, 2 cubic.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=2))]
+    pub profile: u8,
+    /// Period at which the host rewrites the target, ms (the bus's 10 ms); 0 writes it once
+    /// and the firmware moves in its 200 ms maximum move time.
+    #[arg(long, default_value_t = 10.0)]
+    pub period_ms: f64,
+    /// Current limit (register 10), A.
+    #[arg(long, default_value_t = 2.5)]
+    pub current_limit: f32,
+    /// Control steps per current sample (register 12).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..))]
+    pub measurement_ratio: u8,
+    /// Constant load torque on the output, N·m.
+    #[arg(long, default_value_t = 0.0)]
+    pub load_nm: f64,
+    /// Output CSV: kp, t_s, target_deg, set_point_deg, position_deg, current_a, voltage_v.
+    #[arg(long)]
+    pub csv: PathBuf,
+    /// Output PNG plot (position and current).
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+}
+
+/// `hexapod servo spline`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SplineArgs {
+    /// Seven points `angle_rad:adc`, comma separated, e.g. `0.785:1535,1.571:2262,...`.
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub points: Vec<String>,
+    /// Angles (rad) to evaluate the spline at, comma separated.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    pub eval: Vec<f64>,
+}
+
+/// The simulator's configuration for these arguments (see the module docs for precedence).
+///
+/// # Errors
+/// The configuration errors, as text naming the file or key.
+pub fn sim_config(args: &SimArgs) -> Result<(SimConfig, PathBuf, u32), String> {
+    let (project, source) =
+        rt_config::Config::resolve(args.config.as_deref()).map_err(|e| e.to_string())?;
+    tracing::debug!(%source, "configuration");
+    let ss = &project.servo_sim;
+    let mut cfg = SimConfig {
+        servos: usize::from(ss.servo_count),
+        first_id: ss.first_id,
+        baud: project.bus.baud,
+        seed: ss.seed,
+        load: LoadTorque {
+            constant_nm: ss.load_torque_nm,
+            ..LoadTorque::default()
+        },
+        storage_dir: ss.storage_dir.clone(),
+        ..SimConfig::default()
+    };
+    if !ss.pace_bytes {
+        tracing::warn!(
+            "servo_sim.pace_bytes = false is ignored: the simulated line is always paced"
+        );
+    }
+    if let Some(path) = &args.plant {
+        PlantFile::from_file(path)
+            .map_err(|e| e.to_string())?
+            .apply_to(&mut cfg);
+    }
+    if let Some(n) = args.servos {
+        cfg.servos = n;
+    }
+    if let Some(b) = args.baud {
+        cfg.baud = b;
+    }
+    if let Some(s) = args.seed {
+        cfg.seed = s;
+    }
+    cfg.validate().map_err(|e: ConfigError| e.to_string())?;
+    let link = args.link.clone().unwrap_or_else(|| ss.link_path.clone());
+    if let Some(rt) = project
+        .rt
+        .process
+        .get("servo-sim")
+        .filter(|_| project.rt.enabled)
+    {
+        for w in rt_config::rt::apply(rt).warnings() {
+            tracing::warn!(warning = %w, "real-time set-up");
+        }
+    }
+    let baud = cfg.baud;
+    Ok((cfg, link, baud))
+}
+
+/// Runs `hexapod proc servo-sim` until SIGINT or SIGTERM.
+pub fn run_servo_sim(args: SimArgs) -> ExitCode {
+    let (sim, link, baud) = match sim_config(&args) {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("servo-sim: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let flags = Arc::new(ShellFlags::default());
+    let stop = Arc::new(AtomicBool::new(false));
+    let dump = Arc::new(AtomicBool::new(false));
+    for (sig, flag) in [
+        (signal_hook::consts::SIGINT, &stop),
+        (signal_hook::consts::SIGTERM, &stop),
+        (signal_hook::consts::SIGUSR1, &dump),
+    ] {
+        if let Err(e) = signal_hook::flag::register(sig, Arc::clone(flag)) {
+            eprintln!("servo-sim: cannot install a signal handler: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    // Forward the signal flags to the shell's flags from a small watcher thread: the shell
+    // owns its flags so it can be driven from tests without signals.
+    let watcher = {
+        let flags = Arc::clone(&flags);
+        std::thread::spawn(move || {
+            while !flags.stop.load(Ordering::Relaxed) {
+                if stop.load(Ordering::Relaxed) {
+                    flags.stop.store(true, Ordering::Relaxed);
+                }
+                if dump.swap(false, Ordering::Relaxed) {
+                    flags.dump.store(true, Ordering::Relaxed);
+                }
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+        })
+    };
+    let opts = ShellOptions { link, baud, sim };
+    let servos = opts.sim.servos;
+    let result = shell::run(&opts, &flags, |pty| {
+        tracing::info!(
+            link = %opts.link.display(),
+            slave = %pty.slave_path().display(),
+            servos,
+            baud,
+            "servo-sim ready"
+        );
+    });
+    flags.stop.store(true, Ordering::Relaxed);
+    let _ = watcher.join();
+    match result {
+        Ok(summary) => {
+            eprint!(
+                "{}",
+                shell::format_reports(&summary.reports, &summary.bus, summary.host_overrun_bytes)
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("servo-sim: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Runs `hexapod servo step|spline`.
+pub fn run_servo(cmd: ServoCommand) -> ExitCode {
+    let result = match cmd {
+        ServoCommand::Step(a) => run_step(&a),
+        ServoCommand::Spline(a) => run_spline(&a).map(|text| print!("{text}")),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("hexapod servo: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run_step(a: &StepArgs) -> Result<(), String> {
+    if a.kp.is_empty() {
+        return Err("--kp needs at least one gain".into());
+    }
+    if !(a.period_ms.is_finite() && a.period_ms >= 0.0) {
+        return Err(format!("--period-ms {} must be >= 0", a.period_ms));
+    }
+    let load = LoadTorque {
+        constant_nm: a.load_nm,
+        ..LoadTorque::default()
+    };
+    load.validate().map_err(|e| format!("--load-nm: {e}"))?;
+    let mut responses = Vec::new();
+    for &kp in &a.kp {
+        let spec = StepSpec {
+            gains: PidGains {
+                kp,
+                ki: a.ki,
+                kd: a.kd,
+            },
+            from_deg: a.from_deg,
+            to_deg: a.to_deg,
+            seconds: a.seconds,
+            profile: ProfileKind::from_u8(a.profile).unwrap_or_default(),
+            measurement_ratio: a.measurement_ratio,
+            current_limit_a: a.current_limit,
+            motor: MotorParams::rds3225(),
+            load,
+            target_period_us: (a.period_ms > 0.0).then(|| (a.period_ms * 1000.0).round() as u64),
+            ..StepSpec::default()
+        };
+        let r = simulate_step(&spec).map_err(|e| format!("K_P = {kp}: {e}"))?;
+        println!("{}", summary_line(&r, a.from_deg, a.to_deg));
+        responses.push(r);
+    }
+    std::fs::write(&a.csv, step_csv(&responses))
+        .map_err(|e| format!("cannot write {}: {e}", a.csv.display()))?;
+    if let Some(png) = &a.png {
+        crate::plot::plot_steps(png, &responses, f64::from(a.current_limit))
+            .map_err(|e| format!("{}: {e}", png.display()))?;
+    }
+    Ok(())
+}
+
+fn summary_line(r: &StepResponse, from: f64, to: f64) -> String {
+    let t90 = r
+        .samples
+        .iter()
+        .find(|s| (s.position_deg - from).abs() >= 0.9 * (to - from).abs())
+        .map_or("-".to_string(), |s| format!("{:.3} s", s.t_s));
+    let settle = r
+        .settling_time_s
+        .map_or("-".to_string(), |t| format!("{t:.3} s"));
+    let end = r.samples.last().map_or(f64::NAN, |s| s.position_deg);
+    format!(
+        "K_P = {:<5} peak {:.3} A  t90 {t90}  2% settle {settle}  overshoot {:.2}°  end {:.2}°{}",
+        r.gains.kp,
+        r.peak_current_a,
+        r.overshoot_deg,
+        end,
+        if r.tripped {
+            "  PROTECTION TRIPPED"
+        } else {
+            ""
+        }
+    )
+}
+
+/// The step responses as CSV, one row per control cycle per gain.
+pub fn step_csv(responses: &[StepResponse]) -> String {
+    let mut s = String::from("kp,t_s,target_deg,set_point_deg,position_deg,current_a,voltage_v\n");
+    for r in responses {
+        for x in &r.samples {
+            s.push_str(&format!(
+                "{},{:.6},{:.4},{:.4},{:.4},{:.4},{:.4}\n",
+                r.gains.kp,
+                x.t_s,
+                x.target_deg,
+                x.set_point_deg,
+                x.position_deg,
+                x.current_a,
+                x.voltage_v
+            ));
+        }
+    }
+    s
+}
+
+/// Parses the seven `angle:adc` points and evaluates the spline; returns the text to print:
+/// each piece's coefficients (eq. 2.13), then one `p s(p)` line per evaluation point.
+///
+/// # Errors
+/// A message naming the bad point or the spline error.
+pub fn run_spline(a: &SplineArgs) -> Result<String, String> {
+    if a.points.len() != 7 {
+        return Err(format!("--points needs 7 points, got {}", a.points.len()));
+    }
+    let mut pts = [(0.0f64, 0.0f64); 7];
+    for (k, p) in a.points.iter().enumerate() {
+        let (xs, cs) = p
+            .split_once(':')
+            .ok_or_else(|| format!("point {} `{p}` is not ANGLE:ADC", k + 1))?;
+        pts[k].0 = xs
+            .trim()
+            .parse()
+            .map_err(|_| format!("point {}: bad angle `{xs}`", k + 1))?;
+        pts[k].1 = cs
+            .trim()
+            .parse()
+            .map_err(|_| format!("point {}: bad ADC value `{cs}`", k + 1))?;
+    }
+    // Points may be given in any order of angle (NaN is rejected by the spline).
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let x = pts.map(|p| p.0);
+    let c = pts.map(|p| p.1);
+    let spline = CubicSpline::new(x, c).map_err(|e| e.to_string())?;
+    let mut out = String::from("# piece j: s_j(y) = k3 y^3 + k2 y^2 + k1 y + c_j, y = p - x_j\n");
+    for j in 0..6 {
+        let [k1, k2, k3] = spline.coefficients(j).unwrap_or([0.0; 3]);
+        out.push_str(&format!(
+            "# j={} x_j={:.6} c_j={:.6} k1={:.9e} k2={:.9e} k3={:.9e}\n",
+            j + 1,
+            x[j],
+            c[j],
+            k1,
+            k2,
+            k3
+        ));
+    }
+    for &p in &a.eval {
+        out.push_str(&format!("{p} {:.9}\n", spline.eval(p)));
+    }
+    Ok(out)
+}

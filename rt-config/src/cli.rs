@@ -1,12 +1,12 @@
 //! `hexapod config show|check`.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Subcommand;
 
-use crate::Config;
+use crate::{Config, ConfigError, Source};
 
 /// Configuration subcommands.
 #[derive(Debug, Clone, Subcommand)]
@@ -27,39 +27,43 @@ pub enum ConfigCommand {
     },
 }
 
-/// Runs a configuration subcommand.
+/// `config show`: the effective configuration as TOML, and where it came from.
+///
+/// # Errors
+/// When the chosen file cannot be read or is invalid.
+pub fn show(config: Option<&Path>) -> Result<(String, Source), ConfigError> {
+    let (cfg, source) = Config::resolve(config)?;
+    Ok((cfg.to_toml_string(), source))
+}
+
+/// `config check FILE`: the success line.
+///
+/// # Errors
+/// When the file cannot be read or is invalid.
+pub fn check(file: &Path) -> Result<String, ConfigError> {
+    Config::load(file).map(|_| format!("ok: {}", file.display()))
+}
+
+/// Runs a configuration subcommand; prints its result and returns the exit status.
 pub fn run(cmd: ConfigCommand) -> ExitCode {
-    match cmd {
-        ConfigCommand::Show { config } => match Config::resolve(config.as_deref()) {
-            Ok((cfg, source)) => {
-                eprintln!("# configuration from {source}");
-                let mut out = std::io::stdout().lock();
-                match out
-                    .write_all(cfg.to_toml_string().as_bytes())
-                    .and_then(|()| out.flush())
-                {
-                    Ok(()) => ExitCode::SUCCESS,
-                    // A closed pipe (`| head`) is not worth a panic; report and fail.
-                    Err(e) => {
-                        eprintln!("error: writing the configuration: {e}");
-                        ExitCode::FAILURE
-                    }
-                }
+    let result = match cmd {
+        ConfigCommand::Show { config } => show(config.as_deref()).map(|(text, source)| {
+            eprintln!("# configuration from {source}");
+            let mut out = std::io::stdout().lock();
+            // A closed pipe (`| head`) is reported, not a panic.
+            if let Err(e) = out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+                eprintln!("error: writing the configuration: {e}");
+                return ExitCode::FAILURE;
             }
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::FAILURE
-            }
-        },
-        ConfigCommand::Check { file } => match Config::load(&file) {
-            Ok(_) => {
-                println!("ok: {}", file.display());
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::FAILURE
-            }
-        },
-    }
+            ExitCode::SUCCESS
+        }),
+        ConfigCommand::Check { file } => check(&file).map(|line| {
+            println!("{line}");
+            ExitCode::SUCCESS
+        }),
+    };
+    result.unwrap_or_else(|e| {
+        eprintln!("error: {e}");
+        ExitCode::FAILURE
+    })
 }

@@ -320,10 +320,11 @@ impl Config {
             }
             let d = &self.robot.leg;
             let r = self.robot.stance_radius_m;
-            let all_finite = [d.d1, d.d2, d.a3, d.a4, d.a5, r]
+            // Only meaningful with sane links; bad links are reported under robot.leg.
+            let geometry_ok = [d.d1, d.d2, d.a3, d.a4, d.a5, r]
                 .iter()
-                .all(|v| v.is_finite());
-            if all_finite {
+                .all(|v| v.is_finite() && *v > 0.0);
+            if geometry_ok {
                 let (lo, hi) = ((d.a3 - d.a4).abs(), d.a3 + d.a4);
                 for (key, height) in [
                     ("gait.min_height_m", g.min_height_m),

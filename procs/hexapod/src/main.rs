@@ -15,19 +15,9 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Run one process of the controller.
+    /// Show or check the configuration.
     #[command(subcommand)]
-    Proc(ProcCommand),
-    /// Offline tools for one servo: step response, calibration spline.
-    #[command(subcommand)]
-    Servo(hexapod_servo_sim::cli::ServoCommand),
-}
-
-/// The processes of the controller, each run as its own OS process by the supervisor.
-#[derive(Debug, Subcommand)]
-enum ProcCommand {
-    /// Simulated servos (servo-fw + plant model) behind a pseudo-terminal.
-    ServoSim(hexapod_servo_sim::cli::SimArgs),
+    Config(rt_config::cli::ConfigCommand),
 }
 
 fn main() -> ExitCode {
@@ -41,9 +31,6 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         None => ExitCode::SUCCESS,
-        Some(Command::Proc(ProcCommand::ServoSim(args))) => {
-            hexapod_servo_sim::cli::run_servo_sim(args)
-        }
-        Some(Command::Servo(cmd)) => hexapod_servo_sim::cli::run_servo(cmd),
+        Some(Command::Config(cmd)) => rt_config::cli::run(cmd),
     }
 }

@@ -1,0 +1,379 @@
+//! Every validation rule is caught, names the right key, and says where.
+
+use std::path::{Path, PathBuf};
+
+use rt_config::{Config, ConfigError, Source};
+
+/// Parses `text`, expects an error naming `key` (in `keys()` and in the message).
+fn expect_key(text: &str, key: &str) -> ConfigError {
+    let e = Config::from_toml_str(text, "test.toml").expect_err("must be rejected");
+    assert!(
+        e.keys().contains(&key),
+        "expected key {key}, got {:?}: {e}",
+        e.keys()
+    );
+    let msg = e.to_string();
+    assert!(msg.contains(key) && msg.starts_with("test.toml"), "{msg}");
+    e
+}
+
+/// Modifies the defaults, writes them out, and expects the loader to reject them by `key`
+/// with the line of that key in the written text.
+fn expect_mod(f: impl FnOnce(&mut Config), key: &str) {
+    let mut c = Config::default();
+    f(&mut c);
+    let e = c.validate().expect_err("validate must reject");
+    assert!(
+        e.keys().contains(&key),
+        "validate: expected {key}, got {:?}",
+        e.keys()
+    );
+    let text = c.to_toml_string();
+    let e = expect_key(&text, key);
+    if let ConfigError::Invalid { issues, .. } = &e {
+        let issue = issues.iter().find(|i| i.key == key).unwrap();
+        assert!(issue.location.is_some(), "{key} has no location: {e}");
+    }
+}
+
+#[test]
+fn link_lengths_must_be_positive() {
+    let e = expect_key("[robot.leg]\na3 = -0.01\n", "robot.leg.a3");
+    assert!(
+        e.to_string()
+            .contains("test.toml:2:6: robot.leg.a3: link length must be positive"),
+        "{e}"
+    );
+    // A bad link is reported once, not echoed by the reach checks that depend on it.
+    assert_eq!(e.keys(), vec!["robot.leg.a3"]);
+    expect_key("[robot.leg]\nd2 = 0.0\n", "robot.leg.d2");
+    expect_key("[robot.leg]\na5 = nan\n", "robot.leg.a5");
+}
+
+#[test]
+fn servo_ids_unique_and_in_range() {
+    expect_mod(
+        |c| c.robot.legs[2].joints[4].servo_id = 1,
+        "robot.legs[2].joints[4].servo_id",
+    );
+    expect_mod(
+        |c| c.robot.legs[5].joints[0].servo_id = 254,
+        "robot.legs[5].joints[0].servo_id",
+    );
+    let mut c = Config::default();
+    c.robot.legs[2].joints[4].servo_id = 1;
+    let msg = c.validate().unwrap_err().to_string();
+    assert!(
+        msg.contains("used twice (also by robot.legs[0].joints[0])"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn servo_limits_within_45_315_and_ordered() {
+    expect_mod(
+        |c| c.robot.legs[2].joints[4].min_deg = 30.0,
+        "robot.legs[2].joints[4].min_deg",
+    );
+    expect_mod(
+        |c| c.robot.legs[0].joints[1].max_deg = 320.0,
+        "robot.legs[0].joints[1].max_deg",
+    );
+    expect_mod(
+        |c| {
+            c.robot.legs[1].joints[2].min_deg = 200.0;
+            c.robot.legs[1].joints[2].max_deg = 200.0;
+        },
+        "robot.legs[1].joints[2].min_deg",
+    );
+    expect_mod(
+        |c| c.robot.legs[1].joints[2].offset_deg = 140.0,
+        "robot.legs[1].joints[2].offset_deg",
+    );
+}
+
+#[test]
+fn direction_is_plus_or_minus_one() {
+    expect_mod(
+        |c| c.robot.legs[4].joints[3].direction = 0,
+        "robot.legs[4].joints[3].direction",
+    );
+    expect_mod(
+        |c| c.robot.legs[4].joints[3].direction = 2,
+        "robot.legs[4].joints[3].direction",
+    );
+}
+
+#[test]
+fn non_finite_values_are_rejected() {
+    expect_mod(
+        |c| c.robot.legs[1].mount_x_m = f64::INFINITY,
+        "robot.legs[1].mount_x_m",
+    );
+    expect_mod(|c| c.gait.step_time_s = f64::NAN, "gait.step_time_s");
+    expect_key(
+        "[servo_sim]\nload_torque_nm = -inf\n",
+        "servo_sim.load_torque_nm",
+    );
+}
+
+#[test]
+fn unknown_keys_are_errors_with_line_and_column() {
+    let e = expect_key("[bus]\nbaud = 9600\nbogus = 1\n", "bus.bogus");
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("test.toml:3:1: bus.bogus: unknown field `bogus`"),
+        "{msg}"
+    );
+    expect_key("[robot]\n[robot.leg]\nd6 = 0.1\n", "robot.leg.d6");
+    expect_key("[nonsense]\nx = 1\n", "nonsense");
+}
+
+#[test]
+fn type_and_shape_errors_name_the_key() {
+    let e = expect_key("[robot.leg]\nd1 = \"x\"\n", "robot.leg.d1");
+    assert!(e.to_string().contains("test.toml:2:6:"), "{e}");
+    expect_key("[robot.legs.0]\n", "robot.legs");
+    let e = expect_key(
+        "[[robot.legs]]\nname = \"x\"\nmount_x_m = 0.0\nmount_y_m = 0.0\nmount_yaw_deg = 0.0\njoints = []\n",
+        "robot.legs[0].joints",
+    );
+    assert!(
+        e.to_string().contains("expected an array of length 5"),
+        "{e}"
+    );
+    expect_key("[teleop]\nport = 70000\n", "teleop.port");
+    expect_key("[gait]\ndefault_gait = \"gallop\"\n", "gait.default_gait");
+}
+
+#[test]
+fn syntax_errors_keep_line_and_column() {
+    let e = Config::from_toml_str("# c\n[gait\nx = 1\n", "bad.toml").unwrap_err();
+    match &e {
+        ConfigError::Parse {
+            location: Some(loc),
+            ..
+        } => assert_eq!(loc.line, 2),
+        other => panic!("{other:?}"),
+    }
+    assert!(e.to_string().starts_with("bad.toml:2:"), "{e}");
+}
+
+#[test]
+fn gait_timing_rules() {
+    expect_key("[gait]\nperiod_s = 0.0\n", "gait.period_s");
+    expect_key("[gait]\nperiod_s = -0.01\n", "gait.period_s");
+    expect_key("[gait]\nlift_time_s = 0.6\n", "gait.lift_time_s");
+    // Lift plus placement exceed the tripod swing T/2 = 0.5 s.
+    expect_key("[gait]\nlift_time_s = 0.3\n", "gait.lift_time_s");
+    assert!(Config::from_toml_str("[gait]\nlift_time_s = 0.25\n", "t").is_ok());
+    expect_key("[gait]\nperiod_s = 0.2\n", "gait.period_s");
+    expect_key("[gait]\naccel_max_mps2 = 0.0\n", "gait.accel_max_mps2");
+    expect_key(
+        "[gait]\nmax_yaw_rate_radps = -1.0\n",
+        "gait.max_yaw_rate_radps",
+    );
+    expect_key("[gait]\nmax_roll_deg = 60.0\n", "gait.max_roll_deg");
+    expect_key(
+        "[gait]\nmin_height_m = 0.08\nmax_height_m = 0.06\n",
+        "gait.min_height_m",
+    );
+    expect_key("[gait]\nmin_height_m = 0.08\n", "robot.standing_height_m");
+    expect_key("[gait]\nmax_height_m = 0.25\n", "gait.max_height_m");
+    expect_key("[gait]\nlift_height_m = 0.05\n", "gait.lift_height_m");
+}
+
+#[test]
+fn unreachable_default_stance_is_rejected() {
+    let e = expect_key("[robot]\nstance_radius_m = 0.3\n", "robot.stance_radius_m");
+    assert!(e.to_string().contains("unreachable"), "{e}");
+}
+
+#[test]
+fn bus_rules() {
+    expect_key("[bus]\nbaud = 1234\n", "bus.baud");
+    expect_key(
+        "[bus]\ninter_frame_gap_us = 100\n",
+        "bus.inter_frame_gap_us",
+    );
+    expect_key("[bus]\nwrite_busy_us = 4000\n", "bus.write_busy_us");
+    expect_key("[bus]\nother_busy_us = 1000\n", "bus.other_busy_us");
+    expect_key(
+        "[bus]\nresponse_timeout_us = 100\n",
+        "bus.response_timeout_us",
+    );
+    expect_key("[bus]\nreads_per_cycle = 31\n", "bus.reads_per_cycle");
+    expect_key("[bus]\necho = \"sometimes\"\n", "bus.echo");
+    expect_key("[servo_sim]\nservo_count = 20\n", "servo_sim.servo_count");
+    // With a real port the simulator's size does not matter.
+    assert!(Config::from_toml_str(
+        "[bus]\nport = \"/dev/ttyAMA0\"\n[servo_sim]\nservo_count = 20\n",
+        "t"
+    )
+    .is_ok());
+    expect_key("[servo_sim]\nservo_count = 0\n", "servo_sim.servo_count");
+}
+
+#[test]
+fn non_loopback_teleop_needs_a_token() {
+    let e = expect_key("[teleop]\nlisten = \"0.0.0.0\"\n", "teleop.listen");
+    assert!(e.to_string().contains("token"), "{e}");
+    expect_key("[teleop]\nlisten = \"192.0.2.1\"\n", "teleop.listen");
+    let ok = Config::from_toml_str(
+        "[teleop]\nlisten = \"0.0.0.0\"\ntoken = \"correct horse battery\"\n",
+        "t",
+    );
+    assert!(ok.is_ok());
+    assert!(Config::from_toml_str("[teleop]\nlisten = \"::1\"\n", "t").is_ok());
+    expect_key("[teleop]\ntoken = \"short\"\n", "teleop.token");
+    expect_key("[teleop]\nmax_line_bytes = 16\n", "teleop.max_line_bytes");
+    expect_key("[teleop]\nmax_lines_per_s = 0\n", "teleop.max_lines_per_s");
+}
+
+#[test]
+fn safety_rules() {
+    expect_key("[safety]\nmotors_off_ms = 50\n", "safety.motors_off_ms");
+    expect_key("[safety]\njoint_hold_ms = 5\n", "safety.joint_hold_ms");
+    expect_key(
+        "[safety]\nteleop_watchdog_ms = 0\n",
+        "safety.teleop_watchdog_ms",
+    );
+}
+
+#[test]
+fn rt_and_launch_rules() {
+    expect_key(
+        "[rt.process.bus]\npriority = 0\n",
+        "rt.process.bus.priority",
+    );
+    expect_key(
+        "[rt.process.bus]\npriority = 100\n",
+        "rt.process.bus.priority",
+    );
+    expect_key(
+        "[rt.process.bus]\ncpus = [1, 1]\n",
+        "rt.process.bus.cpus[1]",
+    );
+    let e = expect_key("[rt.process.bsu]\npriority = 50\n", "rt.process.bsu");
+    assert!(e.to_string().contains("no process named \"bsu\""), "{e}");
+    expect_mod(
+        |c| c.launch.processes[1].rt.priority = Some(120),
+        "launch.processes[1].rt.priority",
+    );
+    expect_mod(
+        |c| c.launch.processes[2].name = "bus".into(),
+        "launch.processes[2].name",
+    );
+    expect_mod(
+        |c| c.launch.processes[2].name = "two words".into(),
+        "launch.processes[2].name",
+    );
+    expect_mod(
+        |c| c.launch.processes[0].restart.backoff_max_ms = 1,
+        "launch.processes[0].restart.backoff_max_ms",
+    );
+    expect_mod(
+        |c| c.launch.processes[0].ready_timeout_ms = 0,
+        "launch.processes[0].ready_timeout_ms",
+    );
+    expect_key(
+        "[[launch.processes]]\nname = \"bus\"\norder = 1\nready_timeout_ms = 5\n\
+         restart = { kind = \"sometimes\", backoff_initial_ms = 1, backoff_max_ms = 2, max_restarts_per_minute = 1 }\n",
+        "launch.processes[0].restart.kind",
+    );
+}
+
+#[test]
+fn all_problems_are_reported_at_once() {
+    let e = Config::from_toml_str(
+        "[teleop]\nlisten = \"0.0.0.0\"\n[bus]\nbaud = 1234\n[robot.leg]\na3 = -0.01\n",
+        "many.toml",
+    )
+    .unwrap_err();
+    let keys = e.keys();
+    for k in ["teleop.listen", "bus.baud", "robot.leg.a3"] {
+        assert!(keys.contains(&k), "{keys:?}");
+    }
+    let msg = e.to_string();
+    assert!(msg.contains("many.toml:2:10: teleop.listen"), "{msg}");
+    assert!(msg.contains("many.toml:4:8: bus.baud"), "{msg}");
+    assert_eq!(msg.lines().count(), e.issues().len());
+}
+
+/// A fresh directory under the system temp dir, removed on drop.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(tag: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("rt-config-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).unwrap();
+        TempDir(p)
+    }
+    fn write(&self, name: &str, text: &str) -> PathBuf {
+        let p = self.0.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[test]
+fn search_order() {
+    let d = TempDir::new("order");
+    let explicit = d.write("explicit.toml", "[teleop]\nport = 1001\n");
+    let env = d.write("env.toml", "[teleop]\nport = 1002\n");
+    let cwd = d.0.join("cwd");
+    std::fs::create_dir_all(&cwd).unwrap();
+    let empty = d.0.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    std::fs::write(cwd.join(rt_config::LOCAL_FILE), "[teleop]\nport = 1003\n").unwrap();
+
+    let (c, s) = Config::resolve_with(Some(&explicit), Some(env.clone().into()), &cwd).unwrap();
+    assert_eq!(
+        (c.teleop.port, s),
+        (1001, Source::Explicit(explicit.clone()))
+    );
+    let (c, s) = Config::resolve_with(None, Some(env.clone().into()), &cwd).unwrap();
+    assert_eq!((c.teleop.port, s), (1002, Source::Env(env.clone())));
+    let (c, s) = Config::resolve_with(None, None, &cwd).unwrap();
+    assert_eq!(
+        (c.teleop.port, s),
+        (1003, Source::WorkingDir(cwd.join(rt_config::LOCAL_FILE)))
+    );
+    // An empty variable counts as unset.
+    let (c, s) = Config::resolve_with(None, Some("".into()), &empty).unwrap();
+    assert_eq!((c.teleop.port, s), (7878, Source::BuiltIn));
+    // A variable naming a missing file is an error, not a fall-through to the defaults.
+    let missing = d.0.join("missing.toml");
+    let e = Config::resolve_with(None, Some(missing.into()), &cwd).unwrap_err();
+    assert!(matches!(e, ConfigError::Io { .. }));
+    assert!(e.to_string().contains("HEXAPOD_CONFIG"), "{e}");
+}
+
+#[test]
+fn cli_check_and_show() {
+    let d = TempDir::new("cli");
+    let good = d.write("good.toml", "[teleop]\nport = 9000\n");
+    let bad = d.write("bad.toml", "[bus]\nbaud = 1234\n");
+    assert_eq!(
+        rt_config::cli::check(&good).unwrap(),
+        format!("ok: {}", good.display())
+    );
+    let e = rt_config::cli::check(&bad).unwrap_err();
+    assert!(
+        e.to_string()
+            .starts_with(&format!("{}:2:8: bus.baud:", bad.display())),
+        "{e}"
+    );
+    assert!(rt_config::cli::check(Path::new("/nonexistent/x.toml")).is_err());
+    let (text, source) = rt_config::cli::show(Some(&good)).unwrap();
+    assert_eq!(source, Source::Explicit(good.clone()));
+    let shown = Config::from_toml_str(&text, "shown").unwrap();
+    assert_eq!(shown.teleop.port, 9000);
+}

@@ -18,6 +18,19 @@ enum Command {
     /// Show or check the configuration.
     #[command(subcommand)]
     Config(rt_config::cli::ConfigCommand),
+    /// Run one process of the controller.
+    #[command(subcommand)]
+    Proc(ProcCommand),
+    /// Offline tools for one servo: step response, calibration spline.
+    #[command(subcommand)]
+    Servo(hexapod_servo_sim::cli::ServoCommand),
+}
+
+/// The processes of the controller, each run as its own OS process by the supervisor.
+#[derive(Debug, Subcommand)]
+enum ProcCommand {
+    /// Simulated servos (servo-fw + plant model) behind a pseudo-terminal.
+    ServoSim(hexapod_servo_sim::cli::SimArgs),
 }
 
 fn main() -> ExitCode {
@@ -32,5 +45,9 @@ fn main() -> ExitCode {
     match cli.command {
         None => ExitCode::SUCCESS,
         Some(Command::Config(cmd)) => rt_config::cli::run(cmd),
+        Some(Command::Proc(ProcCommand::ServoSim(args))) => {
+            hexapod_servo_sim::cli::run_servo_sim(args)
+        }
+        Some(Command::Servo(cmd)) => hexapod_servo_sim::cli::run_servo(cmd),
     }
 }

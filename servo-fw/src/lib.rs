@@ -119,7 +119,12 @@
 //! **Own echo.** On the 1-wire bus the servo receives its own response. After
 //! [`Servo::poll_tx`] it expects those bytes back, each within its byte slot plus half a byte
 //! time, and skips them; a different byte is a collision and is counted and parsed normally.
-//! A shell that does not loop the servo's bytes back works as well.
+//! A shell that does not loop the servo's bytes back works as well. Should the echo arrive
+//! outside its slots, it reaches the receiver and looks like a request to this ID: with a bad
+//! CRC, or even a good one (a response with one data byte has the layout of a 10-byte read).
+//! A good frame equal to the last response sent, or a bad-CRC candidate with its fixed fields,
+//! is ignored and counted ([`Counters::own_echo_frames`], [`Counters::own_echo_crc`]), so the
+//! servo never answers itself in a loop.
 //!
 //! **Protection.** The current is sampled every `measurement ratio` control steps (register
 //! 12, default 50, i.e. every 107 ms): [`Servo::current_sample_due`] tells the shell when.

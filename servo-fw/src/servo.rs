@@ -170,7 +170,7 @@ pub enum Trip {
 
 /// Event counters of one servo. Every complete good frame the receiver yields is counted in
 /// exactly one of `frames_for_me`, `broadcasts`, `broadcast_reads_ignored`,
-/// `frames_for_others` and `lost_busy` ([`Counters::frames_seen`] equals
+/// `frames_for_others`, `lost_busy` and `own_echo_frames` ([`Counters::frames_seen`] equals
 /// [`ReceiverCounters::frames`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Counters {
@@ -196,6 +196,12 @@ pub struct Counters {
     pub echo_bytes: u64,
     /// Echo bytes that differed from what was sent (a collision on the bus).
     pub echo_mismatches: u64,
+    /// Good frames that were byte for byte this servo's last response, read back outside its
+    /// echo slots (a 1-data-byte response is also a valid 10-byte read request), ignored.
+    pub own_echo_frames: u64,
+    /// CRC-failing candidates whose fixed fields are those of this servo's last response,
+    /// read back late; not answered with error 1.
+    pub own_echo_crc: u64,
     /// Persistent-storage failures (corrupt record at power-up, failed writes).
     pub storage_errors: u64,
     /// Protection trips.
@@ -218,6 +224,7 @@ impl Counters {
             + self.broadcast_reads_ignored
             + self.frames_for_others
             + self.lost_busy
+            + self.own_echo_frames
     }
 }
 
@@ -358,12 +365,19 @@ impl<S: Storage> Servo<S> {
         if self.consume_echo(byte, now_us) {
             return;
         }
-        let parsed = self.rx.push(byte).map(Request::parse_bytes);
+        let last_tx = self.tx.buf.get(..self.tx.len).unwrap_or(&[]);
+        let sent_any = self.counters.responses > 0;
+        let parsed = self
+            .rx
+            .push(byte)
+            .map(|f| (sent_any && f == last_tx, Request::parse_bytes(f)));
         match parsed {
-            Some(Ok(request)) => self.on_request(request, now_us),
+            // Our own last response read back late (see `own_echo_frames`).
+            Some((true, _)) => self.counters.own_echo_frames += 1,
+            Some((false, Ok(request))) => self.on_request(request, now_us),
             // The receiver only yields frames that parse; a failure here would be a codec
             // bug, and the frame is dropped like garbage.
-            Some(Err(_)) => {}
+            Some((false, Err(_))) => {}
             None => {
                 if let Some(m) = self.rx.last_crc_mismatch() {
                     self.on_crc_mismatch(m, now_us);
@@ -861,6 +875,15 @@ impl<S: Storage> Servo<S> {
     /// Error-1 policy: see the crate docs.
     fn on_crc_mismatch(&mut self, m: CrcMismatch, now_us: u64) {
         if m.id != self.persistent.id {
+            return;
+        }
+        // Our own response, read back outside its echo slots (the shell sent it late), looks
+        // like a request to us with a bad CRC; answering it would start a loop.
+        let last = &self.tx.buf;
+        let own = self.counters.responses > 0
+            && [m.id, m.kind, m.length, m.register] == [last[4], last[5], last[6], last[7]];
+        if own {
+            self.counters.own_echo_crc += 1;
             return;
         }
         self.counters.crc_errors_for_me += 1;

@@ -439,6 +439,39 @@ fn own_echo_is_skipped_with_or_without_loopback() {
 }
 
 #[test]
+fn late_echo_is_not_answered() {
+    // The shell sent the response 1 ms later than it polled it: the echo misses its slots
+    // and reaches the receiver, where it may look like a read for us.
+    for reg in [Register::Profile, Register::PresentPosition, Register::Kp] {
+        let mut rig = Rig::new();
+        rig.send(read(reg));
+        let frame = loop {
+            if let Some(f) = rig.servo.poll_tx(rig.t) {
+                break f.to_vec();
+            }
+            rig.t += 10;
+        };
+        rig.t += 1_000;
+        rig.send_raw(&frame);
+        rig.t += 2_000;
+        rig.send(read(Register::Profile)); // the host's next frame completes the candidate
+        let (_, r) = rig
+            .response_within(3_000)
+            .expect("the real read is answered");
+        assert_eq!(r.error, ErrorCode::None);
+        rig.wait(5_000);
+        let c = rig.servo.counters();
+        assert_eq!(c.crc_error_replies, 0, "{reg:?}");
+        // A 4-byte response has LEN 6, impossible for a request: plain garbage. The shorter
+        // ones look like requests to us and must be recognised.
+        if reg != Register::Kp {
+            assert!(c.own_echo_frames + c.own_echo_crc >= 1, "{reg:?}");
+        }
+        assert_eq!(c.frames_seen(), rig.servo.receiver_counters().frames);
+    }
+}
+
+#[test]
 fn collision_on_echo_is_counted() {
     let mut rig = Rig::new();
     rig.send(read(Register::Profile));

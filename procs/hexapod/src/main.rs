@@ -18,6 +18,9 @@ enum Command {
     /// Show or check the configuration.
     #[command(subcommand)]
     Config(rt_config::cli::ConfigCommand),
+    /// Simulate and plot the gait planner offline.
+    #[command(subcommand)]
+    Gait(hexapod_gait::cli::GaitCommand),
     /// Run one process of the controller.
     #[command(subcommand)]
     Proc(ProcCommand),
@@ -45,6 +48,7 @@ fn main() -> ExitCode {
     match cli.command {
         None => ExitCode::SUCCESS,
         Some(Command::Config(cmd)) => rt_config::cli::run(cmd),
+        Some(Command::Gait(cmd)) => hexapod_gait::cli::run(cmd),
         Some(Command::Proc(ProcCommand::ServoSim(args))) => {
             hexapod_servo_sim::cli::run_servo_sim(args)
         }

@@ -95,6 +95,7 @@
 pub mod cli;
 pub mod rules;
 pub mod schedule;
+pub mod shell;
 pub mod trace;
 pub mod virtual_time;
 mod wire;

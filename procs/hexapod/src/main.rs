@@ -27,6 +27,9 @@ enum Command {
     /// Offline tools for one servo: step response, calibration spline.
     #[command(subcommand)]
     Servo(hexapod_servo_sim::cli::ServoCommand),
+    /// Bus trace tools: check a recorded trace against the CRCs and timing rules.
+    #[command(subcommand)]
+    Trace(hexapod_bus::cli::TraceCommand),
 }
 
 /// The processes of the controller, each run as its own OS process by the supervisor.
@@ -34,6 +37,8 @@ enum Command {
 enum ProcCommand {
     /// Simulated servos (servo-fw + plant model) behind a pseudo-terminal.
     ServoSim(hexapod_servo_sim::cli::SimArgs),
+    /// The UART bus scheduler: joint targets -> servo frames, feedback and statistics.
+    Bus(hexapod_bus::cli::BusArgs),
 }
 
 fn main() -> ExitCode {
@@ -53,5 +58,7 @@ fn main() -> ExitCode {
             hexapod_servo_sim::cli::run_servo_sim(args)
         }
         Some(Command::Servo(cmd)) => hexapod_servo_sim::cli::run_servo(cmd),
+        Some(Command::Proc(ProcCommand::Bus(args))) => args.run(),
+        Some(Command::Trace(cmd)) => cmd.run(),
     }
 }

@@ -421,11 +421,7 @@ struct Echo {
 enum Phase {
     Idle,
     Ready,
-    AwaitResponse {
-        frame: Planned,
-        request_end: u64,
-        deadline: u64,
-    },
+    AwaitResponse { frame: Planned, deadline: u64 },
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -466,6 +462,8 @@ pub struct Scheduler {
     rx: ResponseReceiver,
     rx_raw: [u8; 32],
     rx_raw_len: usize,
+    /// Earliest start of the next frame recorded in the current response window.
+    rx_floor_us: u64,
     counters: Counters,
     cycle: CycleReport,
     cycle_started: bool,
@@ -547,6 +545,7 @@ impl Scheduler {
             rx: ResponseReceiver::default(),
             rx_raw: [0; 32],
             rx_raw_len: 0,
+            rx_floor_us: 0,
             counters: Counters::default(),
             cycle: CycleReport::default(),
             cycle_started: false,
@@ -859,7 +858,7 @@ impl Scheduler {
             let st = &mut self.servos[usize::from(frame.servo)].state;
             st.consecutive_timeouts = st.consecutive_timeouts.saturating_add(1);
             self.flush_rx_garbage(now);
-            self.line_free_us = Some(now);
+            self.line_free_us = Some(now.max(self.rx_floor_us));
             self.phase = Phase::Ready;
             self.retry(frame);
         }
@@ -942,9 +941,9 @@ impl Scheduler {
         if expects_response {
             self.rx.reset();
             self.rx_raw_len = 0;
+            self.rx_floor_us = end;
             self.phase = Phase::AwaitResponse {
                 frame: f,
-                request_end: end,
                 deadline: end + u64::from(self.cfg.response_timeout_us),
             };
         }
@@ -995,17 +994,12 @@ impl Scheduler {
         if self.line_free_us == Some(last.end) {
             self.line_free_us = Some(last.end + d);
         }
-        if let Phase::AwaitResponse {
-            request_end,
-            deadline,
-            frame,
-        } = self.phase
-        {
+        if let Phase::AwaitResponse { deadline, frame } = self.phase {
             self.phase = Phase::AwaitResponse {
                 frame,
-                request_end: request_end + d,
                 deadline: deadline + d,
             };
+            self.rx_floor_us += d;
         }
         if self.echo_count > 0 {
             self.echoes[self.echo_count - 1].deadline += d;
@@ -1085,10 +1079,7 @@ impl Scheduler {
         if rest.is_empty() {
             return;
         }
-        let Phase::AwaitResponse {
-            frame, request_end, ..
-        } = self.phase
-        else {
+        let Phase::AwaitResponse { frame, .. } = self.phase else {
             self.counters.stray_bytes += rest.len() as u64;
             return;
         };
@@ -1100,7 +1091,7 @@ impl Scheduler {
             match self.rx.push(b) {
                 None => {}
                 Some(RxEvent::CrcError) => self.counters.crc_errors += 1,
-                Some(RxEvent::Frame(r)) if self.accept_response(frame, r, request_end, now) => {
+                Some(RxEvent::Frame(r)) if self.accept_response(frame, r, now) => {
                     self.counters.stray_bytes += (rest.len() - i - 1) as u64;
                     return;
                 }
@@ -1110,28 +1101,26 @@ impl Scheduler {
     }
 
     /// Handles a parsed response while `frame` waits; true when it ends the wait.
-    fn accept_response(
-        &mut self,
-        frame: Planned,
-        r: wire::Reply,
-        request_end: u64,
-        now: u64,
-    ) -> bool {
+    fn accept_response(&mut self, frame: Planned, r: wire::Reply, now: u64) -> bool {
         let frame_len = r.frame_len;
-        let start = now
-            .saturating_sub(frame_us(frame_len, self.cfg.baud))
-            .max(request_end);
-        // Record garbage before the frame, then the frame itself.
+        let baud = self.cfg.baud;
+        // Times: the bytes of this window ended now; they started no earlier than the end
+        // of what was recorded before in this window (or the request's end).
         let raw_len = self.rx_raw_len;
-        if raw_len > frame_len {
-            let mut g = [0u8; 32];
-            g[..raw_len - frame_len].copy_from_slice(&self.rx_raw[..raw_len - frame_len]);
-            self.record_rx(request_end, &g[..raw_len - frame_len]);
+        let t0 = now
+            .saturating_sub(frame_us(raw_len, baud))
+            .max(self.rx_floor_us);
+        let glen = raw_len.saturating_sub(frame_len);
+        let mut buf = [0u8; 32];
+        if glen > 0 {
+            buf[..glen].copy_from_slice(&self.rx_raw[..glen]);
+            self.record_rx(t0, &buf[..glen]);
         }
-        let mut fbytes = [0u8; 32];
-        let from = raw_len.saturating_sub(frame_len);
-        fbytes[..raw_len - from].copy_from_slice(&self.rx_raw[from..raw_len]);
-        self.record_rx(start, &fbytes[..raw_len - from]);
+        let start = t0 + if glen > 0 { frame_us(glen, baud) } else { 0 };
+        buf[..raw_len - glen].copy_from_slice(&self.rx_raw[glen..raw_len]);
+        self.record_rx(start, &buf[..raw_len - glen]);
+        let end = start + frame_us(raw_len - glen, baud);
+        self.rx_floor_us = end;
         self.rx_raw_len = 0;
 
         let idx = usize::from(frame.servo);
@@ -1171,7 +1160,7 @@ impl Scheduler {
         } else {
             self.counters.bad_responses += 1;
         }
-        self.line_free_us = Some(now.max(request_end));
+        self.line_free_us = Some(now.max(end));
         self.phase = Phase::Ready;
         if r.error == ErrorCode::Crc {
             self.retry(frame);
@@ -1185,8 +1174,11 @@ impl Scheduler {
             let mut g = [0u8; 32];
             let n = self.rx_raw_len;
             g[..n].copy_from_slice(&self.rx_raw[..n]);
-            let t = now.saturating_sub(frame_us(n, self.cfg.baud));
+            let t = now
+                .saturating_sub(frame_us(n, self.cfg.baud))
+                .max(self.rx_floor_us);
             self.record_rx(t, &g[..n]);
+            self.rx_floor_us = t + frame_us(n, self.cfg.baud);
             self.rx_raw_len = 0;
         }
     }

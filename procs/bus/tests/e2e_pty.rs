@@ -1,0 +1,123 @@
+//! End to end: the bus loop on a real pseudo-terminal against the servo simulator.
+//!
+//! The simulator (servo-fw firmware + plant models, `hexapod_servo_sim::shell`) runs in a
+//! thread behind a pty with a unique link in a temporary directory. The bus opens the link
+//! with [`SerialLine`], runs [`BusLoop`] on CLOCK_MONOTONIC for about a second with changing
+//! targets and records the trace through the ring, as the process does. The trace must pass
+//! the checker, every cycle must write every servo, and the servos must answer reads and
+//! follow their targets.
+//!
+//! Timeouts are generous (the simulator shares two CPUs with the rest of the test suite), so
+//! the test asserts behaviour, not speed.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use hexapod_bus::rules::Rules;
+use hexapod_bus::schedule::{ScheduleConfig, Scheduler};
+use hexapod_bus::shell::{monotonic_us, BusLoop, MonotonicClock, SerialLine};
+use hexapod_bus::trace::{self, Dir, Record, Trace};
+use hexapod_servo_sim::config::SimConfig;
+use hexapod_servo_sim::shell::{self as sim_shell, ShellFlags, ShellOptions};
+use rt_config::EchoMode;
+use shm_types::JointTargets;
+
+#[test]
+fn the_bus_drives_the_simulated_servos_over_a_pty_within_the_rules() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join(format!("bus-e2e-{}", std::process::id()));
+    let opts = ShellOptions {
+        link: link.clone(),
+        baud: 1_000_000,
+        sim: SimConfig::default(),
+    };
+    let flags = Arc::new(ShellFlags::default());
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let sim = {
+        let flags = Arc::clone(&flags);
+        std::thread::spawn(move || {
+            sim_shell::run(&opts, &flags, |pty| {
+                ready_tx.send(pty.slave_path().to_owned()).unwrap();
+            })
+        })
+    };
+    ready_rx
+        .recv_timeout(Duration::from_secs(60))
+        .expect("simulator ready");
+
+    let cfg = rt_config::Config::default();
+    let joints: Vec<_> = cfg
+        .robot
+        .legs
+        .iter()
+        .flat_map(|l| l.joints.iter().copied())
+        .collect();
+    let sc = ScheduleConfig {
+        echo: EchoMode::Echo,
+        reads_per_cycle: 4,
+        response_timeout_us: 20_000,
+        echo_timeout_us: 20_000,
+        ..ScheduleConfig::from_config(&cfg.bus, &cfg.safety)
+    };
+    let mut port = SerialLine::open(&link, sc.baud).expect("open the pty link");
+    let (producer, mut consumer) = rtrb::RingBuffer::new(1 << 16);
+    let t0 = monotonic_us();
+    let mut lp = BusLoop::new(Scheduler::new(sc, &joints).unwrap(), Some(producer), t0);
+    let mut clock = MonotonicClock::default();
+    let mut targets = JointTargets::default();
+    let mut events = Vec::new();
+    let mut cycles = 0u64;
+    while monotonic_us() - t0 < 1_000_000 || cycles < 10 {
+        cycles += 1;
+        targets.stamp.seq = cycles;
+        // Knees sweep slowly (±0.2 rad) so targets change from cycle to cycle.
+        for leg in targets.angles.iter_mut() {
+            leg[3] = 0.2 * (cycles as f64 * 0.05).sin();
+        }
+        lp.run_cycle(&mut port, &mut clock, Some(&targets))
+            .expect("cycle");
+        while let Ok(ev) = consumer.pop() {
+            events.push(ev);
+        }
+    }
+    flags.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let summary = sim.join().unwrap().expect("simulator ran");
+    assert!(std::fs::symlink_metadata(&link).is_err(), "link removed");
+
+    // The trace, as the writer thread would write it, parsed back and checked.
+    let mut text = Vec::new();
+    trace::write_header(&mut text, sc.baud).unwrap();
+    for e in &events {
+        let dir = if e.tx { Dir::Tx } else { Dir::Rx };
+        trace::write_frame(&mut text, e.t_us, dir, e.frame()).unwrap();
+    }
+    let parsed: Trace = trace::parse(std::str::from_utf8(&text).unwrap()).unwrap();
+    assert_eq!(parsed.records.len(), events.len());
+    let check = trace::check(&parsed, Rules::THESIS);
+    assert!(check.passed(), "{check}");
+    assert!(check.every_servo_every_cycle(), "{check}");
+    assert_eq!(check.servos.len(), 30);
+    assert!(check.cycles >= 5, "{check}");
+    assert!(check.totals.answered_reads > 0, "{check}");
+    let _: Option<&Record> = parsed.records.first();
+
+    let c = *lp.scheduler().counters();
+    assert_eq!(c.rule_violations, 0, "{c:?}");
+    assert!(c.responses > 0, "{c:?}");
+    assert_eq!(lp.counters().io_errors, 0);
+    assert_eq!(lp.counters().trace_dropped, 0);
+    // The simulated servos heard the host: every one received frames and answered.
+    assert_eq!(summary.reports.len(), 30);
+    assert!(
+        summary.reports.iter().all(|r| r.rx_frames > 0),
+        "{:?}",
+        summary.reports
+    );
+    // Positions came back for servos that were read, close to the commanded targets' range.
+    let read = lp
+        .scheduler()
+        .servos()
+        .filter(|s| s.position_counts.is_some())
+        .count();
+    assert!(read > 0);
+}

@@ -388,3 +388,149 @@ pub fn run_spline(a: &SplineArgs) -> Result<String, String> {
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn step_args(dir: &std::path::Path) -> StepArgs {
+        StepArgs {
+            kp: vec![2.5, 4.0, 5.1, 6.0],
+            ki: PidGains::THESIS.ki,
+            kd: PidGains::THESIS.kd,
+            from_deg: 135.0,
+            to_deg: 225.0,
+            seconds: 1.0,
+            profile: 0,
+            period_ms: 10.0,
+            current_limit: 2.5,
+            measurement_ratio: 1,
+            load_nm: 0.0,
+            csv: dir.join("step.csv"),
+            png: Some(dir.join("step.png")),
+        }
+    }
+
+    #[test]
+    fn step_writes_one_csv_block_per_gain_and_a_png() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = step_args(dir.path());
+        run_step(&a).unwrap();
+        let csv = std::fs::read_to_string(&a.csv).unwrap();
+        let mut lines = csv.lines();
+        assert_eq!(
+            lines.next(),
+            Some("kp,t_s,target_deg,set_point_deg,position_deg,current_a,voltage_v")
+        );
+        let rows: Vec<Vec<f64>> = lines
+            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+            .collect();
+        assert_eq!(rows.len(), 4 * 468);
+        assert!(rows
+            .iter()
+            .all(|r| r.len() == 7 && r.iter().all(|v| v.is_finite())));
+        assert_eq!(rows[0][0], 2.5);
+        assert_eq!(rows[3 * 468][0], 6.0);
+        let png = std::fs::read(a.png.as_ref().unwrap()).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    }
+
+    #[test]
+    fn step_rejects_bad_arguments() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut a = step_args(dir.path());
+        a.kp.clear();
+        assert!(run_step(&a).is_err());
+        let mut a = step_args(dir.path());
+        a.to_deg = 400.0;
+        assert!(run_step(&a).unwrap_err().contains("45…315"));
+        let mut a = step_args(dir.path());
+        a.period_ms = f64::NAN;
+        assert!(run_step(&a).is_err());
+    }
+
+    #[test]
+    fn spline_prints_pieces_and_values() {
+        // A straight line through seven points: the spline is the line itself.
+        let pts: Vec<String> = (0..7)
+            .map(|j| {
+                format!(
+                    "{}:{}",
+                    1.0 + 0.5 * f64::from(j),
+                    100.0 + 200.0 * f64::from(j)
+                )
+            })
+            .collect();
+        let mut shuffled = pts.clone();
+        shuffled.swap(0, 6);
+        let out = run_spline(&SplineArgs {
+            points: shuffled,
+            eval: vec![1.0, 1.25, 4.0, 0.0],
+        })
+        .unwrap();
+        let values: Vec<(f64, f64)> = out
+            .lines()
+            .filter(|l| !l.starts_with('#'))
+            .map(|l| {
+                let mut it = l.split_whitespace().map(|v| v.parse::<f64>().unwrap());
+                (it.next().unwrap(), it.next().unwrap())
+            })
+            .collect();
+        assert_eq!(values.len(), 4);
+        for (p, v) in values {
+            // Inside and outside the knots (end pieces extrapolate the same line).
+            assert!((v - (100.0 + 400.0 * (p - 1.0))).abs() < 1e-6, "{p} {v}");
+        }
+        assert_eq!(out.lines().filter(|l| l.starts_with("# j=")).count(), 6);
+    }
+
+    #[test]
+    fn spline_reports_bad_points() {
+        let run = |pts: &[&str]| {
+            run_spline(&SplineArgs {
+                points: pts.iter().map(|s| s.to_string()).collect(),
+                eval: vec![],
+            })
+        };
+        assert!(run(&["1:2"; 6]).unwrap_err().contains("7 points"));
+        assert!(run(&["1:2", "2:3", "3:4", "4:5", "5:6", "6:7", "x:8"])
+            .unwrap_err()
+            .contains("point 7"));
+        assert!(run(&["1:2", "2:3", "3:4", "4:5", "5:6", "6:7", "78"])
+            .unwrap_err()
+            .contains("ANGLE:ADC"));
+        // Two equal angles: the spline refuses.
+        assert!(run(&["1:2", "1:3", "3:4", "4:5", "5:6", "6:7", "7:8"]).is_err());
+    }
+
+    #[test]
+    fn sim_config_layers_project_plant_file_and_flags() {
+        let dir = tempfile::tempdir().unwrap();
+        let project = dir.path().join("hexapod.toml");
+        std::fs::write(
+            &project,
+            "[servo_sim]\nseed = 5\nlink_path = \"/tmp/x-bus\"\n",
+        )
+        .unwrap();
+        let plant = dir.path().join("plant.toml");
+        std::fs::write(&plant, "[motor]\nresistance_ohm = 2.2\n").unwrap();
+        let args = SimArgs {
+            link: None,
+            servos: Some(4),
+            baud: None,
+            seed: None,
+            config: Some(project),
+            plant: Some(plant),
+        };
+        let (cfg, link, baud) = sim_config(&args).unwrap();
+        assert_eq!((cfg.servos, cfg.first_id, cfg.seed), (4, 1, 5));
+        assert_eq!(cfg.motor.resistance_ohm, 2.2);
+        assert_eq!(link, PathBuf::from("/tmp/x-bus"));
+        assert_eq!(baud, 1_000_000);
+        let bad = SimArgs {
+            baud: Some(1234),
+            ..args
+        };
+        assert!(sim_config(&bad).unwrap_err().contains("baud"));
+    }
+}

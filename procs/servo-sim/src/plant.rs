@@ -133,20 +133,21 @@ impl MotorParams {
     /// | parameter | value | where it comes from |
     /// |---|---|---|
     /// | `supply_v` | 6.0 V | the robot's servo supply (thesis 2.3: 5–8 V) |
-    /// | no-load speed | ≈ 8.0 rad/s | data sheet 0.13 s/60° at 6 V: 60°/0.13 s = 8.06 rad/s |
-    /// | stall torque | ≈ 2.4 N·m | data sheet 25 kg·cm = 2.45 N·m |
-    /// | `ke_v_s_per_rad` | 0.72 | from the no-load speed: `K_e ≈ (6 V − R·I_0)/ω_0` with a no-load current `I_0` of ≈ 0.15 A |
-    /// | `resistance_ohm` | see below | a small 130-size motor plus the STSPIN250's 2×0.2 Ω R_DS(on) and the 10 mΩ shunt |
-    /// | `gear_efficiency` | 0.75 | a four-stage metal spur gearbox (≈ 0.93 per stage) |
-    /// | `inertia_kg_m2` | see below | rotor ≈ 1.5·10⁻⁷ kg·m² × ratio² (ratio ≈ 195 from ≈ 15 000 rpm to 8 rad/s) |
-    /// | `coulomb_nm` / `static_nm` | 0.05 / 0.07 N·m | about 2–3 % of the stall torque, typical of a spur gear train |
-    /// | `driver_current_limit_a` | 3.0 A | STSPIN250 current chopping set above the firmware's 2.5 A protection, so that the firmware, not the driver, sees over-current first (thesis 2.3, fig. 2.7) |
+    /// | `ke_v_s_per_rad` | 0.72 | data sheet 0.13 s/60° at 6 V = 8.06 rad/s no-load: `K_e ≈ (6 V − R·I_0)/ω_0` with a no-load current `I_0` ≈ 0.1 A |
+    /// | `gear_efficiency` | 0.85 | a four-stage metal spur gearbox (≈ 0.96 per stage) |
+    /// | `resistance_ohm` | 1.92 Ω | fitted (below); plausible for a 130-size motor with the STSPIN250's 2 × 0.2 Ω R_DS(on) and the 10 mΩ shunt. Stall at 6.8 V without a current limit: 3.5 A, 2.1 N·m = 22 kg·cm, near the data sheet's 25 kg·cm |
+    /// | `inertia_kg_m2` | 5.7·10⁻³ | rotor ≈ 1.5·10⁻⁷ kg·m² × ratio² (ratio ≈ 195: ≈ 15 000 rpm motor to 8 rad/s); mechanical time constant 25 ms |
+    /// | `viscous_nm_s_per_rad` | 0.004 | with Coulomb friction: no-load current ≈ 0.1 A at full speed |
+    /// | `coulomb_nm` / `static_nm` | 0.03 / 0.045 N·m | ≈ 1.5–2 % of the stall torque, typical of a spur gear train |
+    /// | `driver_current_limit_a` | 3.0 A | the bridge's own current limit, above the firmware's 2.5 A protection, so the firmware sees over-current first |
     /// | end stops | 10°…350° | the RDS3225 turns 270° (45°…315° usable, table 2.5) with margin to the stops |
-    /// | thermal | 25 K/W, 12 J/K | a small can motor: τ ≈ 5 min, ≈ 100 K rise at 4 W continuous |
+    /// | thermal | 25 K/W, 12 J/K | a small can motor: τ = 5 min, ≈ 100 K rise at 4 W continuous |
     ///
-    /// The resistance and inertia are the two values the data sheet does not pin down; they are
-    /// chosen so the thesis's closed-loop observations hold with the firmware's PID (see the
-    /// crate docs and the `thesis_fig_2_7` tests).
+    /// The resistance is the one value fitted to the thesis: with the firmware's PID (error in
+    /// volts at the ADC input, `servo_fw::pid`) and a 90° step streamed every 10 ms, the peak
+    /// current is 2.03 A at K_P = 4 and 2.48 A at K_P = 5.1, and crosses 2.5 A at K_P ≈ 5.3,
+    /// as thesis 2.4.3 / fig. 2.7 reports (tests in [`crate::step`]). The peak scales about
+    /// as `1/R`; the inertia changes it by a few per cent.
     pub fn rds3225() -> Self {
         Self {
             supply_v: 6.0,
@@ -591,9 +592,17 @@ mod tests {
         // 0.13 s/60° at 6 V, within 10 %.
         let w = p.no_load_speed_rad_s();
         assert!((w - 8.06).abs() < 0.8, "no-load speed {w}");
-        // Under 25 kg·cm but of that class (the driver limits the stall current).
-        let t = p.stall_torque_nm();
-        assert!(t > 1.0 && t < 2.6, "stall torque {t}");
+        // The data sheet's 25 kg·cm (2.45 N·m) is at 6.8 V with the original electronics
+        // (no 3 A limit): within 15 %.
+        let original = MotorParams {
+            supply_v: 6.8,
+            driver_current_limit_a: 10.0,
+            ..p
+        };
+        let t = original.stall_torque_nm();
+        assert!((t - 2.45).abs() < 0.37, "stall torque {t}");
+        // At 6 V the bridge's 3 A limit caps it.
+        assert!(p.stall_torque_nm() < t);
     }
 
     #[test]

@@ -12,8 +12,8 @@
 //!  t = 0 … seconds       one sample per 2.14 ms control cycle
 //! ```
 //!
-//! The current in the samples is the plant's motor current magnitude at the control instant
-//! (what the current ADC reads when it is sampled every cycle); [`StepResponse::peak_current_a`]
+//! The current in the samples is what the firmware's current ADC reads when it samples every
+//! cycle (the magnitude just after the previous PWM update); [`StepResponse::peak_current_a`]
 //! is the largest magnitude at any plant sub-step. By default the firmware samples the current
 //! every cycle (measurement ratio 1) with its 2.5 A limit, so a gain that draws more than that
 //! trips the protection as the thesis observed above K_P = 5.1.
@@ -89,7 +89,8 @@ pub struct StepSample {
     pub set_point_deg: f64,
     /// True output angle of the plant, degrees.
     pub position_deg: f64,
-    /// Motor current magnitude, A.
+    /// Motor current magnitude as the current ADC reads it (107 µs after the PWM update of
+    /// the previous cycle, see [`crate::unit`]), A.
     pub current_a: f64,
     /// Motor voltage the firmware commanded, V.
     pub voltage_v: f64,
@@ -267,7 +268,7 @@ pub fn simulate_step(spec: &StepSpec) -> Result<StepResponse, StepError> {
                 target_deg: spec.to_deg,
                 set_point_deg: f64::from(servo.firmware().set_point_rad(t)).to_degrees(),
                 position_deg: plant.angle_deg(),
-                current_a: plant.current_a().abs(),
+                current_a: servo.current_sample_a(),
                 voltage_v: f64::from(volts),
             });
         }

@@ -188,6 +188,12 @@ impl SimServo {
         self.peak_current_a
     }
 
+    /// The current the firmware's current ADC reads, A: the magnitude one sub-step after the
+    /// last PWM update (see the module docs), before quantisation.
+    pub fn current_sample_a(&self) -> f64 {
+        self.current_sample_a
+    }
+
     /// Clears [`SimServo::peak_current_a`].
     pub fn reset_peak_current(&mut self) {
         self.peak_current_a = 0.0;

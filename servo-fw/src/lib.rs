@@ -69,7 +69,9 @@
 //! potentiometer's ADC reading. The motion profile gives the set-point angle `p(t)`, the
 //! calibration spline turns it into the ADC value to reach, and the PID turns the difference
 //! (in volts at the ADC input) into the motor voltage, saturated to the 6 V supply and
-//! returned in volts (PWM duty = V / supply). Gains and units: [`pid`].
+//! returned in volts (PWM duty = V / supply). Gains and units: [`pid`]. The motor is off at
+//! power-up ([`FirmwareConfig::motor_enabled_at_power_up`]): the host switches it on with
+//! register 5, and until a target is written register 4 reads where the servo stands.
 //!
 //! **Move duration T.** The thesis fixes `T` for a move but not how. Here `T` is the interval
 //! between the last two target writes, clamped to `[move_time_min, move_time_max]`

@@ -196,17 +196,14 @@ pub fn monotonic_ns() -> u64 {
 /// when it is not set.
 ///
 /// # Errors
-/// [`InstanceNameError`] when the variable is set to an invalid name (including non-UTF-8).
+/// [`InstanceNameError`] when the variable is set to an invalid name or is not UTF-8.
 pub fn instance_from_env() -> Result<Instance, InstanceNameError> {
     match std::env::var_os(INSTANCE_ENV) {
         None => Ok(Instance::DEFAULT),
-        Some(v) => match v.to_str() {
-            Some(s) => Instance::new(s),
-            None => Err(InstanceNameError::InvalidByte {
-                index: 0,
-                byte: 0xff,
-            }),
-        },
+        Some(v) => v
+            .to_str()
+            .ok_or(InstanceNameError::NotUtf8)
+            .and_then(Instance::new),
     }
 }
 
@@ -338,6 +335,7 @@ pub fn waitset<S: Service>(signals: SignalHandlingMode) -> Result<WaitSet<S>, Ip
 /// newer one wins. This is the bus thread's read at each cycle start: in steady state it is a
 /// few atomic operations on shared memory, with no system call and no allocation; only when a
 /// publisher connects or leaves does iceoryx2 update the connection (which maps memory).
+/// `tests/no_alloc.rs` asserts that it allocates nothing.
 ///
 /// # Errors
 /// [`ReceiveError`] from iceoryx2 (a broken connection); samples copied before it are lost.
@@ -385,6 +383,11 @@ impl core::error::Error for PublishError {}
 /// A publisher that applies the stamping rules: each sample gets the next sequence number, the
 /// input time it derives from and its publish time, then is sent and, when a notifier is set,
 /// announced with [`NEW_SAMPLE_EVENT`].
+///
+/// Cost: no system call for the send; the notification writes to the listener's socket only
+/// when the listener has consumed the previous one. iceoryx2 0.10 allocates one small reference
+/// count for every loaned sample (`tests/no_alloc.rs` pins this), so a loop that must not
+/// allocate at all hands its samples to another thread to publish.
 #[derive(Debug)]
 pub struct StampedPublisher<S: Service, M: Message> {
     /// The iceoryx2 publisher.

@@ -92,6 +92,8 @@ pub enum InstanceNameError {
         /// Its length in bytes.
         len: usize,
     },
+    /// The name (from the environment) is not valid UTF-8.
+    NotUtf8,
     /// The name contains a byte other than ASCII letters, digits, `-`, `_` and `.`.
     InvalidByte {
         /// Byte offset of the first offending byte.
@@ -105,6 +107,7 @@ impl fmt::Display for InstanceNameError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             InstanceNameError::Empty => f.write_str("instance name is empty"),
+            InstanceNameError::NotUtf8 => f.write_str("instance name is not valid UTF-8"),
             InstanceNameError::TooLong { len } => write!(
                 f,
                 "instance name is {len} bytes long, at most {INSTANCE_MAX_LEN} are allowed"

@@ -13,9 +13,11 @@
 //! spawned and has not reaped yet, by PID: an unreaped child's PID cannot be reused, so a
 //! signal can never hit a stranger.
 //!
-//! The environment of every child carries [`ENV_SUPERVISOR_PID`], [`ENV_PROCESS`] and the
-//! instance in `HEXAPOD_INSTANCE`; [`crate::child::die_with_supervisor`] uses the first to
-//! end a child whose supervisor was killed.
+//! The environment of every child carries the instance in [`ENV_INSTANCE`]
+//! (`HEXAPOD_INSTANCE`, read by `shm_types::ipc::instance_from_env`), its entry name in
+//! [`ENV_PROCESS`] and the supervisor's PID in [`ENV_SUPERVISOR_PID`], which
+//! [`crate::child::die_with_supervisor`] uses to end a child whose supervisor was killed.
+//! Hexapod processes also get `--config FILE` when the supervisor runs with a file.
 
 use std::collections::HashMap;
 use std::ffi::OsString;
@@ -45,7 +47,7 @@ pub const ENV_SUPERVISOR_PID: &str = "HEXAPOD_SUPERVISOR_PID";
 /// Environment variable with the child's entry name, set for every child.
 pub const ENV_PROCESS: &str = "HEXAPOD_PROCESS";
 /// Environment variable with the instance name, set for every child.
-pub const ENV_INSTANCE: &str = "HEXAPOD_INSTANCE";
+pub const ENV_INSTANCE: &str = shm_types::INSTANCE_ENV;
 
 /// Most control connections served at once; more are refused.
 const MAX_CONNECTIONS: usize = 16;
@@ -75,6 +77,9 @@ pub struct SupervisorOptions {
     pub duration: Option<Duration>,
     /// Longest wait of the loop between two looks at the children and heartbeats.
     pub tick: Duration,
+    /// Send the children's standard output to `/dev/null` (their logs go to standard error
+    /// and stay visible). For tests whose children print to stdout.
+    pub quiet_children: bool,
 }
 
 impl SupervisorOptions {
@@ -91,6 +96,7 @@ impl SupervisorOptions {
             env: Vec::new(),
             duration: None,
             tick: Duration::from_millis(20),
+            quiet_children: false,
         }
     }
 }
@@ -481,10 +487,12 @@ impl Supervisor {
         let mut cmd = Command::new(path);
         cmd.args(args);
         if hexapod_args {
-            cmd.arg("--instance").arg(&self.opts.instance);
             if let Some(cfg) = &self.opts.config_file {
                 cmd.arg("--config").arg(cfg);
             }
+        }
+        if self.opts.quiet_children {
+            cmd.stdout(Stdio::null());
         }
         cmd.stdin(Stdio::null())
             .process_group(0)

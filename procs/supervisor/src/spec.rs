@@ -1,14 +1,14 @@
 //! What the supervisor manages: one [`ProcessSpec`] per entry of the launch manifest.
 //!
-//! The specs are independent of the configuration file format: `crate::manifest` turns the
-//! rt-config launch manifest into them, and tests build them by hand (for example around
+//! The specs are independent of the configuration file format: [`specs_from_manifest`] turns
+//! the rt-config launch manifest into them, and tests build them by hand (for example around
 //! `sleep` or `sh -c`, with [`Readiness::OnSpawn`] because such programs send no heartbeats).
 
 use std::fmt;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use crate::policy::RestartPolicy;
+use crate::policy::{RestartKind, RestartPolicy};
 
 /// The executable of a managed process.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -50,8 +50,9 @@ pub struct ProcessSpec {
     pub program: Program,
     /// Arguments, e.g. `["proc", "bus"]`.
     pub args: Vec<String>,
-    /// Append `--instance NAME` (and `--config FILE` when the supervisor was given a file)
-    /// after `args`. True for every hexapod process; false for foreign programs.
+    /// Append `--config FILE` after `args` when the supervisor runs with a configuration
+    /// file. True for every hexapod process; false for foreign programs. (The instance
+    /// travels in the environment, `HEXAPOD_INSTANCE`, for every child.)
     pub hexapod_args: bool,
     /// When an exited instance is started again.
     pub restart: RestartPolicy,
@@ -144,6 +145,50 @@ pub fn validate(specs: &[ProcessSpec]) -> Result<(), SpecError> {
     Ok(())
 }
 
+/// Builds the supervised specs from the launch manifest of a configuration, in start order
+/// (ascending `order`, ties in manifest order). Every entry is a hexapod process: ready on its
+/// first ready heartbeat, hung when its heartbeats stop for `heartbeat_timeout_ms` (0
+/// disables the check).
+///
+/// # Errors
+/// A [`SpecError`] if the manifest has duplicate or invalid names.
+pub fn specs_from_manifest(
+    launch: &rt_config::LaunchManifest,
+) -> Result<Vec<ProcessSpec>, SpecError> {
+    let stop_timeout = Duration::from_millis(u64::from(launch.stop_timeout_ms));
+    let liveness = (launch.heartbeat_timeout_ms > 0)
+        .then(|| Duration::from_millis(u64::from(launch.heartbeat_timeout_ms)));
+    let specs: Vec<ProcessSpec> = launch
+        .start_order()
+        .into_iter()
+        .map(|e| ProcessSpec {
+            name: e.name.clone(),
+            program: e
+                .command
+                .clone()
+                .map_or(Program::OwnExecutable, Program::Path),
+            args: e.args.clone(),
+            hexapod_args: true,
+            restart: RestartPolicy {
+                kind: match e.restart.kind {
+                    rt_config::RestartKind::Always => RestartKind::Always,
+                    rt_config::RestartKind::OnFailure => RestartKind::OnFailure,
+                    rt_config::RestartKind::Never => RestartKind::Never,
+                },
+                backoff_initial: Duration::from_millis(u64::from(e.restart.backoff_initial_ms)),
+                backoff_max: Duration::from_millis(u64::from(e.restart.backoff_max_ms)),
+                max_restarts_per_minute: e.restart.max_restarts_per_minute,
+            },
+            ready_timeout: Duration::from_millis(u64::from(e.ready_timeout_ms)),
+            readiness: Readiness::Heartbeat,
+            liveness_timeout: liveness,
+            stop_timeout,
+        })
+        .collect();
+    validate(&specs)?;
+    Ok(specs)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -168,5 +213,46 @@ mod tests {
         );
         let empty = ProcessSpec::new("b", vec![]);
         assert_eq!(validate(&[empty]), Err(SpecError::NoArgs("b".into())));
+    }
+
+    #[test]
+    fn built_in_manifest_converts_in_start_order() {
+        let cfg = rt_config::Config::default();
+        let specs = specs_from_manifest(&cfg.launch).unwrap();
+        let names: Vec<_> = specs.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names, ["servo-sim", "bus", "ik", "gait", "teleop"]);
+        let bus = &specs[1];
+        assert_eq!(bus.program, Program::OwnExecutable);
+        assert_eq!(bus.args, ["proc", "bus"]);
+        assert!(bus.hexapod_args);
+        assert_eq!(bus.readiness, Readiness::Heartbeat);
+        assert_eq!(
+            bus.liveness_timeout,
+            Some(Duration::from_millis(u64::from(
+                cfg.launch.heartbeat_timeout_ms
+            )))
+        );
+        assert_eq!(bus.restart.kind, RestartKind::OnFailure);
+        assert_eq!(specs[2].restart.kind, RestartKind::Always);
+    }
+
+    #[test]
+    fn manifest_order_field_wins_over_file_order() {
+        let mut launch = rt_config::Config::default().launch;
+        launch.processes.reverse();
+        launch.heartbeat_timeout_ms = 0;
+        launch.processes[0].command = Some("/opt/teleop-v2/hexapod".into());
+        let specs = specs_from_manifest(&launch).unwrap();
+        assert_eq!(specs[0].name, "servo-sim");
+        assert_eq!(
+            specs[4].program,
+            Program::Path("/opt/teleop-v2/hexapod".into())
+        );
+        assert!(specs.iter().all(|s| s.liveness_timeout.is_none()));
+        launch.processes[1].name = "teleop".into();
+        assert!(matches!(
+            specs_from_manifest(&launch),
+            Err(SpecError::DuplicateName(_))
+        ));
     }
 }

@@ -4,7 +4,7 @@
 //! On the servo (Cortex-M0+, 48 MHz, no FPU) these run far slower than here; the numbers are
 //! for comparing changes and for the host side, where the codec runs in the bus thread.
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_main, Criterion};
 use servo_fw::protocol::{Direction, Payload, Receiver, Request, MAX_FRAME_LEN};
 use servo_fw::{Calibration, CalibrationPoint, Pid, PidGains};
 use std::hint::black_box;
@@ -82,5 +82,20 @@ fn control(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, codec, control);
-criterion_main!(benches);
+/// The group; `criterion_group!` generates an undocumented `pub fn`, hence the allow.
+#[allow(missing_docs)]
+mod group {
+    use super::{codec, control};
+    use criterion::{criterion_group, Criterion};
+    use std::time::Duration;
+
+    criterion_group! {
+        name = benches;
+        config = Criterion::default()
+            .warm_up_time(Duration::from_millis(500))
+            .measurement_time(Duration::from_secs(2));
+        targets = codec, control
+    }
+}
+
+criterion_main!(group::benches);

@@ -15,6 +15,14 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the whole process set under the supervisor (the default without a subcommand).
+    Run(hexapod_supervisor::RunArgs),
+    /// Show the processes of a running supervisor: PID, state, restarts, rates.
+    Status(hexapod_supervisor::StatusArgs),
+    /// Replace one process of a running supervisor, make before break (e.g. `swap teleop`).
+    Swap(hexapod_supervisor::SwapArgs),
+    /// Stop a running supervisor and its processes in reverse start order.
+    Stop(hexapod_supervisor::StopArgs),
     /// Show or check the configuration.
     #[command(subcommand)]
     Config(rt_config::cli::ConfigCommand),
@@ -51,7 +59,11 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     match cli.command {
-        None => ExitCode::SUCCESS,
+        None => hexapod_supervisor::run(hexapod_supervisor::RunArgs::default()),
+        Some(Command::Run(args)) => hexapod_supervisor::run(args),
+        Some(Command::Status(args)) => hexapod_supervisor::status(args),
+        Some(Command::Swap(args)) => hexapod_supervisor::swap(args),
+        Some(Command::Stop(args)) => hexapod_supervisor::stop(args),
         Some(Command::Config(cmd)) => rt_config::cli::run(cmd),
         Some(Command::Gait(cmd)) => hexapod_gait::cli::run(cmd),
         Some(Command::Proc(ProcCommand::ServoSim(args))) => {

@@ -1023,10 +1023,8 @@ impl Engine {
         now: Instant,
     ) {
         let name = self.entries[i].spec.name.clone();
-        let expected = matches!(
-            inst.stop,
-            Some(StopCause::Shutdown | StopCause::Retire | StopCause::Abort(_))
-        );
+        // An exit after the engine asked for it (stop, swap, ready timeout, hung) is no news.
+        let expected = inst.stop.is_some();
         if let (Some(exit), Some(pid), false) = (exit, inst.pid, expected) {
             self.out.push(Action::Notify(Notice::Exited {
                 name: name.clone(),

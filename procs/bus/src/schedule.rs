@@ -31,8 +31,10 @@ pub const MAX_SERVOS: usize = 30;
 /// Longest frame plan of one cycle: a primary frame and an extra frame per servo, plus one
 /// retry per servo.
 const MAX_PLAN: usize = 3 * MAX_SERVOS;
-/// Echoes that may be outstanding at once (frames sent whose echo has not fully come back).
-const ECHO_DEPTH: usize = 4;
+/// Echoes that may be outstanding at once (frames sent whose echo has not fully come back):
+/// a whole cycle's worth, so a slow receive path (a loaded machine, a USB adapter) delays the
+/// echo check without turning late echoes into collisions.
+const ECHO_DEPTH: usize = 2 * MAX_SERVOS;
 /// Wire events buffered for the trace recorder between two drains.
 const TAP_DEPTH: usize = 8;
 
@@ -1018,7 +1020,7 @@ impl Scheduler {
             // The oldest echo never completed in time: count it as a collision.
             self.counters.collisions += 1;
             let old = self.echoes[0].frame;
-            self.echoes.copy_within(1.., 0);
+            self.echoes.copy_within(1..self.echo_count, 0);
             self.echo_count -= 1;
             if !old.kind.is_read() {
                 self.retry(old);
@@ -1037,7 +1039,7 @@ impl Scheduler {
     fn expire_echoes(&mut self, now: u64) {
         while self.echo_count > 0 && self.echoes[0].deadline <= now {
             let e = self.echoes[0];
-            self.echoes.copy_within(1.., 0);
+            self.echoes.copy_within(1..self.echo_count, 0);
             self.echo_count -= 1;
             self.counters.collisions += 1;
             if !e.frame.kind.is_read() {
@@ -1066,7 +1068,7 @@ impl Scheduler {
             rest = &rest[take..];
             if e.got == e.len {
                 let e = *e;
-                self.echoes.copy_within(1.., 0);
+                self.echoes.copy_within(1..self.echo_count, 0);
                 self.echo_count -= 1;
                 if e.mismatch {
                     self.counters.collisions += 1;

@@ -24,6 +24,8 @@
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::os::fd::AsFd;
+
+use serialport::SerialPort as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -137,7 +139,7 @@ pub trait Port {
 #[derive(Debug)]
 pub struct SerialLine {
     // Keeps the device configured and exclusively owned while the line is open.
-    _config: Box<dyn serialport::SerialPort>,
+    _config: serialport::TTYPort,
     file: File,
 }
 
@@ -169,21 +171,25 @@ impl SerialLine {
     /// [`PortError`].
     pub fn open(path: &Path, baud: u32) -> Result<Self, PortError> {
         let path_str = path.to_string_lossy();
-        let config = serialport::new(path_str.as_ref(), baud)
+        let mut config = serialport::new(path_str.as_ref(), baud)
             .data_bits(serialport::DataBits::Eight)
             .parity(serialport::Parity::None)
             .stop_bits(serialport::StopBits::One)
             .flow_control(serialport::FlowControl::None)
             .timeout(Duration::from_millis(1))
-            .open()
+            .open_native()
             .map_err(PortError::Configure)?;
         // Discard whatever was waiting from before we opened the line.
         let _ = config.clear(serialport::ClearBuffer::All);
+        // serialport holds the device exclusively (TIOCEXCL): lift it for our own second
+        // descriptor, then take it again so no other process can open the line.
+        config.set_exclusive(false).map_err(PortError::Configure)?;
         let file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
             .open(path)
             .map_err(PortError::Open)?;
+        config.set_exclusive(true).map_err(PortError::Configure)?;
         Ok(SerialLine {
             _config: config,
             file,

@@ -38,7 +38,8 @@
 //! the request, since the trace does not carry the timeout.
 //!
 //! Cycles are counted from the target writes: a cycle starts at each target write to the
-//! servo that received the first target write of the trace. The summary gives the cycle
+//! servo that received the first target write of the trace, unless no other servo was written
+//! since the last start (then it is a retry of that write, inside the cycle). The summary gives the cycle
 //! period, and which complete cycles missed a target write to a servo that the trace writes.
 
 use std::fmt;
@@ -628,7 +629,17 @@ impl Checker {
 
     fn cycle_mark(&mut self, line: usize, t_us: u64, id: u8, sink: &mut impl FnMut(CheckEvent)) {
         let first = *self.cycle_servo.get_or_insert(id);
-        if id == first {
+        // A write to the first servo starts a new cycle, unless no other servo has been
+        // written since the last start (a retry of the first servo's write).
+        let others = self.cycle_targets.iter().enumerate().any(|(w, &bits)| {
+            let own = if usize::from(first / 64) == w {
+                1u64 << (first % 64)
+            } else {
+                0
+            };
+            bits & !own != 0
+        });
+        if id == first && (self.cycle_start.is_none() || others) {
             if let Some((start, l0)) = self.cycle_start {
                 sink(CheckEvent::Cycle(CycleSeen {
                     index: self.cycles,
@@ -1028,6 +1039,31 @@ mod tests {
                 servos: vec![5]
             }]
         );
+    }
+
+    #[test]
+    fn a_retried_write_to_the_first_servo_does_not_split_a_cycle() {
+        // Cycle 0 ends with a retry of servo 1's write; cycle 1 starts with servo 1 again.
+        let mut out = Vec::new();
+        write_header(&mut out, 1_000_000).unwrap();
+        let mut t = 0;
+        for cycle in 0..3 {
+            for id in 1..=3u8 {
+                write_frame(&mut out, t, Dir::Tx, &target(id, 20000)).unwrap();
+                t += 6000;
+            }
+            if cycle == 0 {
+                write_frame(&mut out, t, Dir::Tx, &target(1, 20000)).unwrap();
+                t += 6000;
+            }
+        }
+        let s = check(
+            &parse(std::str::from_utf8(&out).unwrap()).unwrap(),
+            Rules::THESIS,
+        );
+        assert!(s.passed(), "{s}");
+        assert_eq!(s.cycles, 2, "{s}");
+        assert!(s.every_servo_every_cycle(), "{s}");
     }
 
     #[test]

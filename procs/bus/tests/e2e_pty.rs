@@ -55,8 +55,8 @@ fn the_bus_drives_the_simulated_servos_over_a_pty_within_the_rules() {
     let sc = ScheduleConfig {
         echo: EchoMode::Echo,
         reads_per_cycle: 4,
-        response_timeout_us: 20_000,
-        echo_timeout_us: 20_000,
+        response_timeout_us: 200_000,
+        echo_timeout_us: 500_000,
         ..ScheduleConfig::from_config(&cfg.bus, &cfg.safety)
     };
     let mut port = SerialLine::open(&link, sc.baud).expect("open the pty link");

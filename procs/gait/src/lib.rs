@@ -110,6 +110,7 @@ mod params;
 mod planner;
 mod plot;
 mod pose;
+pub mod process;
 mod quintic;
 mod table;
 

@@ -29,9 +29,15 @@ enum Command {
     /// Simulate and plot the gait planner offline.
     #[command(subcommand)]
     Gait(hexapod_gait::cli::GaitCommand),
+    /// Leg kinematics from the command line: inverse (foot target -> joint angles and servo
+    /// counts) and forward (joint angles -> foot point), in the body frame S0.
+    #[command(subcommand)]
+    Kin(hexapod_ik::cli::KinCommand),
     /// Run one process of the controller.
     #[command(subcommand)]
     Proc(ProcCommand),
+    /// The PC remote: drive the robot from a terminal (mouse and keys) or from a script.
+    Remote(hexapod_teleop::remote::RemoteArgs),
     /// Offline tools for one servo: step response, calibration spline.
     #[command(subcommand)]
     Servo(hexapod_servo_sim::cli::ServoCommand),
@@ -47,6 +53,12 @@ enum ProcCommand {
     ServoSim(hexapod_servo_sim::cli::SimArgs),
     /// The UART bus scheduler: joint targets -> servo frames, feedback and statistics.
     Bus(hexapod_bus::cli::BusArgs),
+    /// Gait planner: teleop commands -> foot targets, at a fixed period.
+    Gait(hexapod_gait::process::GaitArgs),
+    /// Inverse kinematics: foot targets -> joint targets, on every new sample.
+    Ik(hexapod_ik::process::IkArgs),
+    /// Network input: the teleop TCP server (and the demo path source).
+    Teleop(hexapod_teleop::process::TeleopArgs),
 }
 
 fn main() -> ExitCode {
@@ -66,11 +78,30 @@ fn main() -> ExitCode {
         Some(Command::Stop(args)) => hexapod_supervisor::stop(args),
         Some(Command::Config(cmd)) => rt_config::cli::run(cmd),
         Some(Command::Gait(cmd)) => hexapod_gait::cli::run(cmd),
+        Some(Command::Kin(cmd)) => hexapod_ik::cli::run(cmd),
         Some(Command::Proc(ProcCommand::ServoSim(args))) => {
             hexapod_servo_sim::cli::run_servo_sim(args)
         }
         Some(Command::Servo(cmd)) => hexapod_servo_sim::cli::run_servo(cmd),
         Some(Command::Proc(ProcCommand::Bus(args))) => args.run(),
         Some(Command::Trace(cmd)) => cmd.run(),
+        Some(Command::Proc(ProcCommand::Teleop(args))) => hexapod_teleop::cli::run_teleop(args),
+        Some(Command::Proc(ProcCommand::Gait(args))) => {
+            report("gait", hexapod_gait::process::run(args))
+        }
+        Some(Command::Proc(ProcCommand::Ik(args))) => report("ik", hexapod_ik::process::run(args)),
+        Some(Command::Remote(args)) => hexapod_teleop::cli::run_remote(args),
+    }
+}
+
+/// Exit status of a process subcommand: failure with the error on stderr.
+fn report<E: std::fmt::Display>(name: &str, result: Result<(), E>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!(process = name, error = %e, "process failed");
+            eprintln!("hexapod proc {name}: {e}");
+            ExitCode::FAILURE
+        }
     }
 }

@@ -109,8 +109,8 @@
 //!   independent acos calls disagree by ~1e-8 rad.
 //!
 //! The thesis's branch puts the knee (joint 4) on the +u2 side of the line p3→p5
-//! (Θ4 ∈ [−π, 0]), which for feet outward of joint 3 is the branch with z(p4) ≥ z(p3)
-//! whenever one exists. If that branch violates a joint limit or the reach, the solver tries,
+//! (Θ4 ∈ [−π, 0]), which for joint 5 outward of joint 3 (the working range) is the higher
+//! knee, z(p4) ≥ z(p3) whenever either branch has it. If that branch violates a joint limit or the reach, the solver tries,
 //! in order, the other knee, then the reversed roll axis (Θ1 ± π, Θ2 → −Θ2) with either knee,
 //! and takes the first that solves without any flag; if none does, it returns the thesis
 //! branch clamped. Angles are shifted by multiples of 2π into their limits where possible.
@@ -125,9 +125,9 @@
 //!   normalised (scaled first, so 1e-300 and 1e300 work).
 //! - **Singular plane** (v ∥ A − d1·z, sine below [`SINGULAR_SINE`]): every plane through that
 //!   line holds the target, so the plane is chosen, not computed: the one through the leg's
-//!   radial axis (Θ1 = 0) that contains v (|Θ2| ≤ 90°). A horizontal leg plane (n0 = ±z, where
-//!   Θ1 is free) also keeps Θ1 = 0. Both are flagged `SINGULAR`; the target is still reached
-//!   when the chosen plane allows it.
+//!   radial axis (Θ1 = 0) that contains v (|Θ2| ≤ 90°). A horizontal leg plane (n0 = ±z to
+//!   1e-12, where Θ1 is free) also keeps Θ1 = 0. Both are flagged `SINGULAR`; the target is
+//!   still reached when the chosen plane allows it.
 //! - **Out of reach** (|p3p5| > a3 + a4) or **too close** (|p3p5| < |a3 − a4|): joint 5 is
 //!   moved radially onto the nearest reach sphere about joint 3 in the leg plane, keeping the
 //!   foot direction, i.e. the nearest reachable point with the requested plane and direction;
@@ -149,6 +149,7 @@ pub mod cli;
 pub mod config;
 mod dh;
 mod geometry;
+pub mod process;
 mod solve;
 pub mod targets;
 

@@ -173,6 +173,50 @@ pub fn sim_config(args: &SimArgs) -> Result<(SimConfig, PathBuf, u32), String> {
     Ok((cfg, link, baud))
 }
 
+/// The simulator's heartbeat publisher (iceoryx2, instance from `HEXAPOD_INSTANCE`): the
+/// supervisor's readiness and liveness signal. Without iceoryx2 (a stand-alone run where
+/// shared memory is unavailable) the simulator still runs, with a warning.
+struct Heartbeats {
+    _node: iceoryx2::node::Node<shm_types::ipc::Ipc>,
+    tx: shm_types::ipc::StampedPublisher<shm_types::ipc::Ipc, shm_types::Heartbeat>,
+}
+
+impl Heartbeats {
+    fn open() -> Option<Self> {
+        use shm_types::ipc;
+        let open = || -> Result<Self, String> {
+            let instance = ipc::instance_from_env().map_err(|e| e.to_string())?;
+            let node = ipc::create_node::<ipc::Ipc>(
+                "servo-sim",
+                &instance,
+                iceoryx2::prelude::SignalHandlingMode::Disabled,
+            )
+            .map_err(|e| e.to_string())?;
+            let service =
+                ipc::open_publish_subscribe::<ipc::Ipc, shm_types::Heartbeat>(&node, &instance)
+                    .map_err(|e| e.to_string())?;
+            let publisher = ipc::publisher(&service).map_err(|e| e.to_string())?;
+            Ok(Self {
+                _node: node,
+                tx: ipc::StampedPublisher::new(publisher, None),
+            })
+        };
+        match open() {
+            Ok(h) => Some(h),
+            Err(e) => {
+                tracing::warn!(error = %e, "servo-sim: no heartbeat (iceoryx2 unavailable)");
+                None
+            }
+        }
+    }
+
+    fn beat(&mut self, state: shm_types::ProcessState) {
+        let beat =
+            shm_types::Heartbeat::new(shm_types::ProcessKind::ServoSim, std::process::id(), state);
+        let _ = self.tx.publish(beat, 0);
+    }
+}
+
 /// Runs `hexapod proc servo-sim` until SIGINT or SIGTERM.
 pub fn run_servo_sim(args: SimArgs) -> ExitCode {
     let (sim, link, baud) = match sim_config(&args) {
@@ -195,11 +239,16 @@ pub fn run_servo_sim(args: SimArgs) -> ExitCode {
             return ExitCode::FAILURE;
         }
     }
-    // Forward the signal flags to the shell's flags from a small watcher thread: the shell
-    // owns its flags so it can be driven from tests without signals.
+    // Forward the signal flags to the shell's flags from a small watcher thread (the shell
+    // owns its flags so it can be driven from tests without signals); the same thread
+    // publishes the heartbeat the supervisor waits for, once the link exists.
+    let ready = Arc::new(AtomicBool::new(false));
     let watcher = {
         let flags = Arc::clone(&flags);
+        let ready = Arc::clone(&ready);
         std::thread::spawn(move || {
+            let mut beats = Heartbeats::open();
+            let mut next_beat = std::time::Instant::now();
             while !flags.stop.load(Ordering::Relaxed) {
                 if stop.load(Ordering::Relaxed) {
                     flags.stop.store(true, Ordering::Relaxed);
@@ -207,13 +256,23 @@ pub fn run_servo_sim(args: SimArgs) -> ExitCode {
                 if dump.swap(false, Ordering::Relaxed) {
                     flags.dump.store(true, Ordering::Relaxed);
                 }
+                if ready.load(Ordering::Relaxed) && std::time::Instant::now() >= next_beat {
+                    next_beat += std::time::Duration::from_millis(100);
+                    if let Some(b) = beats.as_mut() {
+                        b.beat(shm_types::ProcessState::Ready);
+                    }
+                }
                 std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            if let Some(b) = beats.as_mut() {
+                b.beat(shm_types::ProcessState::Stopping);
             }
         })
     };
     let opts = ShellOptions { link, baud, sim };
     let servos = opts.sim.servos;
     let result = shell::run(&opts, &flags, |pty| {
+        ready.store(true, Ordering::Relaxed);
         tracing::info!(
             link = %opts.link.display(),
             slave = %pty.slave_path().display(),

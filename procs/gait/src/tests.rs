@@ -551,3 +551,38 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn uneven_time_steps_keep_feet_down_and_rigid() {
+    // The process shell passes the measured period, which jitters around T_s.
+    for gait in GaitKind::ALL {
+        let mut p = planner();
+        let v = p.max_speed(gait);
+        let cmd = walk(0.7 * v, 0.2 * v, 0.1, gait);
+        let mut prev: Option<GaitOutput> = None;
+        for k in 0..3000u32 {
+            let dt = 0.01 + 0.003 * f64::from(k % 7) / 6.0 - 0.0015;
+            let o = p.step(&cmd, dt);
+            let down = o.stance.iter().filter(|&&s| s).count();
+            assert!(
+                down >= gait.min_feet_down(),
+                "{gait}: {down} feet down at step {k}"
+            );
+            if let Some(a) = prev {
+                for i in 0..LEGS {
+                    for j in (i + 1)..LEGS {
+                        if a.stance[i] && a.stance[j] && o.stance[i] && o.stance[j] {
+                            let (da, db) = (
+                                (a.feet[i] - a.feet[j]).norm(),
+                                (o.feet[i] - o.feet[j]).norm(),
+                            );
+                            assert!((da - db).abs() < 1e-9, "{gait}: slip at step {k}");
+                        }
+                    }
+                }
+            }
+            prev = Some(o);
+        }
+        assert!(p.is_walking());
+    }
+}

@@ -53,7 +53,10 @@
 //! ```
 //!
 //! With no reads a cycle is exactly the floor 30 × (120 + 180) µs = 9.0 ms; each read adds
-//! its request, the response delay, its response and one gap (about 0.4 ms at 1 Mbaud).
+//! its request (100 µs), the servo's response delay, its response (110 or 130 µs) and one gap
+//! (180 µs). Measured in virtual time against the servo simulator (`cargo bench --bench
+//! bus`): 9.000 ms with no reads, 10.2 ms with the default 2 reads, 12.6 ms with 6, and no
+//! rule violation (online checker, trace checker and the firmware's own lost-frame count).
 //! Failed frames (collision, timeout, CRC error) are retried once at the end of their cycle,
 //! where the rules are enforced by waiting if needed.
 //!

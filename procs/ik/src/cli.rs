@@ -458,6 +458,31 @@ mod tests {
     }
 
     #[test]
+    fn geometry_comes_from_the_configuration() {
+        let args = [
+            "ik",
+            "--leg",
+            "2",
+            "--foot",
+            "0,0.18,-0.07",
+            "--json",
+            "--config",
+            "x.toml",
+        ];
+        let cmd = parse(&args).unwrap();
+        assert_eq!(cmd.config_path(), Some(std::path::Path::new("x.toml")));
+        let theta3 = |robot: &RobotConfig| {
+            let out = execute(&cmd, robot).unwrap();
+            let v: Value = serde_json::from_str(&out.text).unwrap();
+            assert_eq!(v["outcome"], "solved");
+            v["joints"][2]["theta_rad"].as_f64().unwrap()
+        };
+        let longer = Config::from_toml_str("[robot.leg]\na3 = 0.070\n", "test").unwrap();
+        let (a, b) = (theta3(&Config::default().robot), theta3(&longer.robot));
+        assert!((a - b).abs() > 1e-3, "{a} {b}");
+    }
+
+    #[test]
     fn bad_arguments_are_usage_errors() {
         for args in [
             &["ik", "--leg", "7", "--foot", "0,0,0"][..],

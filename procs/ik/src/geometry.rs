@@ -14,6 +14,12 @@ pub const LEG_COUNT: usize = 6;
 /// Number of joints (servos) of one leg.
 pub const JOINTS_PER_LEG: usize = 5;
 
+/// Largest link length or offset accepted, m: a bound far beyond any leg that keeps every
+/// product in the solver clear of overflow.
+pub(crate) const MAX_LENGTH: f64 = 10.0;
+/// Shortest femur or tibia accepted, m: keeps the law of cosines clear of underflow.
+pub(crate) const MIN_LINK: f64 = 1e-4;
+
 /// Limits of one joint angle Θ, in radians, in the convention of this crate's DH table
 /// (see the crate docs), `min <= max`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -85,8 +91,8 @@ impl LegGeometry {
         }
     }
 
-    /// Checks that every number is finite, the pitch links are positive, `a5 >= 0`, and
-    /// every limit has `min <= max` and spans at most one turn.
+    /// Checks that every number is finite, every length within ±10 m, the femur and tibia at
+    /// least 0.1 mm, `a5 >= 0`, and every limit has `min <= max` and spans at most one turn.
     ///
     /// # Errors
     /// The first offending field, as a [`GeometryError`].
@@ -103,12 +109,21 @@ impl LegGeometry {
                 return Err(GeometryError::NonFinite { field });
             }
         }
-        for (field, value) in [("a3", self.a3), ("a4", self.a4)] {
-            if value <= 0.0 {
+        for (field, value) in lengths {
+            if value.abs() > MAX_LENGTH {
                 return Err(GeometryError::BadLength {
                     field,
                     value,
-                    requirement: "must be > 0",
+                    requirement: "must be within ±10 m",
+                });
+            }
+        }
+        for (field, value) in [("a3", self.a3), ("a4", self.a4)] {
+            if value < MIN_LINK {
+                return Err(GeometryError::BadLength {
+                    field,
+                    value,
+                    requirement: "must be >= 0.1 mm",
                 });
             }
         }
@@ -311,6 +326,8 @@ pub struct Leg {
     /// The DH table and the sines and cosines of its twists, precomputed.
     pub(crate) dh: [crate::dh::DhRow; JOINTS_PER_LEG],
     pub(crate) dh_alpha: [(f64, f64); JOINTS_PER_LEG],
+    /// Cosine and sine of the middle of joint 1's range.
+    pub(crate) yaw_centre: (f64, f64),
 }
 
 /// Smallest distance between joint 3 and joint 5 the solver works with, m. It only matters for
@@ -351,6 +368,10 @@ impl Leg {
             reach_min: (geometry.a3 - geometry.a4).abs().max(MIN_SPAN),
             dh,
             dh_alpha: dh.map(|row| crate::dh::twist_sin_cos(row.alpha)),
+            yaw_centre: {
+                let (s, c) = geometry.limits[0].centre().sin_cos();
+                (c, s)
+            },
         }
     }
 
@@ -476,6 +497,12 @@ mod tests {
         let mut g = LegGeometry::default_estimate();
         g.d1 = f64::NAN;
         assert_eq!(g.validate(), Err(GeometryError::NonFinite { field: "d1" }));
+        let mut g = LegGeometry::default_estimate();
+        g.d2 = 11.0;
+        assert!(matches!(
+            g.validate(),
+            Err(GeometryError::BadLength { field: "d2", .. })
+        ));
         let mut g = LegGeometry::default_estimate();
         g.a5 = -0.01;
         assert!(matches!(

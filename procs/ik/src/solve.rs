@@ -208,7 +208,8 @@ impl IkOutcome {
     }
 }
 
-/// Foot coordinates beyond this (m, in the frame of the request) are rejected as
+/// Foot coordinates beyond this (m, in the frame of the request: S0 for the body-frame
+/// solvers) are rejected as
 /// [`IkError::TargetTooFar`]. Anything closer but out of reach is clamped.
 pub const MAX_TARGET_COORD: f64 = 1.0e3;
 
@@ -217,6 +218,11 @@ pub const MAX_TARGET_COORD: f64 = 1.0e3;
 /// rounding moves the computed plane by about 1e-16 / 1e-6 = 1e-10 rad, far inside the 1e-9
 /// accuracy goal.
 pub const SINGULAR_SINE: f64 = 1.0e-6;
+
+/// Below this horizontal component of the plane normal n0 the leg plane counts as horizontal:
+/// Θ1 is then free and kept radial (flag [`ClampReasons::SINGULAR`]). The bound also keeps the
+/// squares in `|n0xy|` clear of subnormal numbers.
+const HORIZONTAL_PLANE: f64 = 1.0e-12;
 
 /// Reach violations up to this (m) are rounding, not a target error: they are clamped without
 /// a flag.
@@ -238,26 +244,28 @@ struct Plane {
 }
 
 impl Plane {
-    /// The plane with unit normal `n0` (|n0| = 1). `u1 = z × n0 / |z × n0|` (which is eq. 6.6
-    /// with Θ1 of 6.4), falling back to the leg's radial direction when the plane is
-    /// horizontal. Returns the plane and whether the fallback was used.
-    fn from_normal(n0: Vector3<f64>) -> (Plane, bool) {
-        // |n0| = 1, so the plain root cannot overflow.
-        let h = (n0.x * n0.x + n0.y * n0.y).sqrt();
-        if h > 0.0 {
-            let u1 = Vector3::new(-n0.y / h, n0.x / h, 0.0);
+    /// The plane with normal `n` (any length, `n_norm = |n| > 0`). `u1 = z × n / |z × n|`
+    /// (which is eq. 6.6 with Θ1 of 6.4), falling back to the leg's radial direction when the
+    /// plane is horizontal. Returns the plane and whether the fallback was used.
+    fn from_normal(n: Vector3<f64>, n_norm: f64) -> (Plane, bool) {
+        let hh = n.x * n.x + n.y * n.y;
+        let n0 = n * (1.0 / n_norm);
+        if hh > (HORIZONTAL_PLANE * n_norm) * (HORIZONTAL_PLANE * n_norm) {
+            let h = hh.sqrt();
+            let u1 = Vector3::new(-n.y / h, n.x / h, 0.0);
             let plane = Plane {
                 u1,
                 u2: n0.cross(&u1),
                 n0,
                 // 6.4 with the sign fixed for a right-handed, z-up servo-1 frame (crate docs).
-                theta1: n0.x.atan2(-n0.y),
-                // 6.5: Θ2 = -asin(n0z), written with atan2 for accuracy near ±90°.
-                theta2: (-n0.z).atan2(h),
+                theta1: n.x.atan2(-n.y),
+                // 6.5: Θ2 = −asin(n0z), written with atan2 for accuracy near ±90°.
+                theta2: (-n.z).atan2(h),
             };
             (plane, false)
         } else {
-            // n0 = ±z: every horizontal axis lies in the plane; keep the radial one.
+            // n0 = ±z (to 1e-12): every horizontal axis lies in the plane; keep the radial
+            // one. The target is then off the plane by at most 1e-12·|A − d1·z|.
             (Self::radial(n0), true)
         }
     }
@@ -338,10 +346,9 @@ fn fit_to_limits(theta: f64, min: f64, max: f64) -> (f64, bool) {
     }
 }
 
-/// Height over side `c` of the triangle with sides `a`, `b`, `c` (> 0), by Kahan's
-/// cancellation-free form of Heron's formula; 0 for a degenerate (or, by rounding, slightly
-/// impossible) triangle.
-fn triangle_height(a: f64, b: f64, c: f64) -> f64 {
+/// Area of the triangle with sides `a`, `b`, `c`, by Kahan's cancellation-free form of
+/// Heron's formula; 0 for a degenerate (or, by rounding, slightly impossible) triangle.
+fn triangle_area(a: f64, b: f64, c: f64) -> f64 {
     // Sort x >= y >= z.
     let (mut x, mut y, mut z) = (a, b, c);
     if x < y {
@@ -354,19 +361,7 @@ fn triangle_height(a: f64, b: f64, c: f64) -> f64 {
         core::mem::swap(&mut x, &mut y);
     }
     let product = (x + (y + z)) * (z - (x - y)) * (z + (x - y)) * (x + (y - z));
-    // 4·area = sqrt(product); height = 2·area / c.
-    product.max(0.0).sqrt() / (2.0 * c)
-}
-
-/// Angular distance between `a` and `b` modulo 2π, in [0, π].
-fn angular_distance(a: f64, b: f64) -> f64 {
-    let d = (a - b).abs();
-    if d <= PI {
-        d
-    } else {
-        let d = d.rem_euclid(TAU);
-        d.min(TAU - d)
-    }
+    0.25 * product.max(0.0).sqrt()
 }
 
 /// The validated inputs of one solve, in the servo-1 frame.
@@ -391,7 +386,7 @@ impl Target {
             return Err(IkError::ZeroDirection);
         }
         let v = dir / scale;
-        let v = v / v.dot(&v).sqrt();
+        let v = v * (1.0 / v.dot(&v).sqrt());
         Ok(Self { a: *foot, v })
     }
 }
@@ -403,12 +398,16 @@ impl Leg {
     /// Never panics and never returns a non-finite angle; see the crate docs for the branch
     /// and edge-case policy.
     pub fn solve(&self, foot: &Vector3<f64>, dir: &Vector3<f64>) -> IkOutcome {
-        let target = match Target::new(foot, dir) {
-            Ok(t) => t,
-            Err(e) => return IkOutcome::Rejected(e),
-        };
-        let (primary, singular) = self.primary_plane(&target);
-        let mut best = self.solve_in_plane(&target, &primary, Knee::Up);
+        match Target::new(foot, dir) {
+            Ok(t) => self.solve_target(&t),
+            Err(e) => IkOutcome::Rejected(e),
+        }
+    }
+
+    /// [`Leg::solve`] for a validated target in the servo-1 frame.
+    fn solve_target(&self, target: &Target) -> IkOutcome {
+        let (primary, singular) = self.primary_plane(target);
+        let mut best = self.solve_in_plane(target, &primary, Knee::Up);
         if !best.reasons.is_empty() {
             // The thesis's branch misses: try the other knee and the reversed roll axis, and
             // take the first that solves cleanly.
@@ -418,7 +417,7 @@ impl Leg {
                 (&flipped, Knee::Up),
                 (&flipped, Knee::Down),
             ] {
-                let c = self.solve_in_plane(&target, plane, knee);
+                let c = self.solve_in_plane(target, plane, knee);
                 if c.reasons.is_empty() {
                     best = c;
                     break;
@@ -442,11 +441,16 @@ impl Leg {
     /// Solves the leg for a foot point and direction given in the body frame S0; `reached` of
     /// a clamped outcome is in S0.
     pub fn solve_body(&self, foot: &Vector3<f64>, dir: &Vector3<f64>) -> IkOutcome {
-        // Reject before transforming, so that an infinite input cannot become NaN first.
-        if let Err(e) = Target::new(foot, dir) {
-            return IkOutcome::Rejected(e);
-        }
-        match self.solve(&self.point_to_leg(foot), &self.vector_to_leg(dir)) {
+        // Validate in S0, before transforming, so that an infinite input cannot become NaN.
+        let t = match Target::new(foot, dir) {
+            Ok(t) => t,
+            Err(e) => return IkOutcome::Rejected(e),
+        };
+        let in_leg = Target {
+            a: self.point_to_leg(&t.a),
+            v: self.vector_to_leg(&t.v),
+        };
+        match self.solve_target(&in_leg) {
             IkOutcome::Clamped {
                 angles,
                 reasons,
@@ -470,9 +474,9 @@ impl Leg {
         // 6.2: n = v × (A − [0 0 d1]ᵀ).
         let r = Vector3::new(t.a.x, t.a.y, t.a.z - self.geometry.d1);
         let n = t.v.cross(&r);
-        let n_norm = n.dot(&n).sqrt();
-        let r_norm = r.dot(&r).sqrt();
-        if n_norm <= SINGULAR_SINE * r_norm {
+        let nn = n.dot(&n);
+        // |n| = |r|·sin∠(v, r) since |v| = 1; compare squares (no root on the way).
+        if nn <= (SINGULAR_SINE * SINGULAR_SINE) * r.dot(&r) {
             // v ∥ A − d1·z: every plane through that line holds the target. Keep the plane
             // through the leg's radial axis (Θ1 = 0) that contains v.
             let m = t.v.cross(&Vector3::x());
@@ -486,11 +490,12 @@ impl Leg {
             return (Plane::radial(n0), true);
         }
         // 6.3.
-        let (plane, horizontal) = Plane::from_normal(n / n_norm);
-        let centre = self.geometry.limits[0].centre();
-        let plane = if angular_distance(plane.theta1 + PI, centre)
-            < angular_distance(plane.theta1, centre)
-        {
+        let (plane, horizontal) = Plane::from_normal(n, nn.sqrt());
+        // Θ1 or Θ1 ± π: keep the one nearer the middle of joint 1's range, i.e. the u1 with a
+        // non-negative component along that middle direction (ties: the thesis's). Decided on
+        // u1, not on the angle, so that no atan2 sits on the critical path.
+        let (c, s) = self.yaw_centre;
+        let plane = if plane.u1.x * c + plane.u1.y * s < 0.0 {
             plane.flipped()
         } else {
             plane
@@ -530,20 +535,22 @@ impl Leg {
         } else {
             (1.0, 0.0)
         };
-        // The knee triangle (a3, a4, span): the knee (joint 4) lies `along` metres along e and
-        // `height` metres off the line, on the +u2 side for the thesis's branch. This is
-        // eq. 6.10–6.13 (β2 and Θ4 by the law of cosines) evaluated through one knee point, so
+        // The knee triangle (a3, a4, span), eq. 6.10–6.13 evaluated through one knee point so
         // that femur and tibia directions agree to rounding even at a stretched or folded
-        // knee, where two independent acos calls would disagree by ~1e-8 rad.
-        let along = (self.a3_sq + span * span - self.a4_sq) / (2.0 * span);
-        let height = triangle_height(g.a3, g.a4, span);
-        let side = match knee {
-            Knee::Up => height,
-            Knee::Down => -height,
+        // knee (where two independent acos calls would disagree by ~1e-8 rad). The knee k lies
+        // `along` metres along e and `height` metres off that line, on the +u2 side for the
+        // thesis's branch. Both are kept multiplied by 2·span, which changes no angle and
+        // saves two divisions: 2·span·along = a3² + span² − a4² (law of cosines) and
+        // 2·span·height = 4·area (Kahan's Heron formula).
+        let along2 = self.a3_sq + span * span - self.a4_sq;
+        let height2 = match knee {
+            Knee::Up => 4.0 * triangle_area(g.a3, g.a4, span),
+            Knee::Down => -4.0 * triangle_area(g.a3, g.a4, span),
         };
-        // Knee k and tibia t = p5 − k, in (u1, u2) coordinates.
-        let (kx, ky) = (along * ex - side * ey, along * ey + side * ex);
-        let (tx, ty) = (span * ex - kx, span * ey - ky);
+        // 2·span·k and 2·span·t (tibia t = p5 − k), in (u1, u2) coordinates.
+        let (kx, ky) = (along2 * ex - height2 * ey, along2 * ey + height2 * ex);
+        let reach2 = 2.0 * span * span;
+        let (tx, ty) = (reach2 * ex - kx, reach2 * ey - ky);
         // 6.12: Θ3 = β1 + β2 is the elevation of the knee seen from joint 3.
         let theta3 = ky.atan2(kx);
         // 6.13: Θ4 = γ − π is the turn from the femur to the tibia.
@@ -595,6 +602,11 @@ mod tests {
     use super::*;
     use crate::geometry::{JointLimit, LegGeometry, LegMount};
     use core::f64::consts::FRAC_PI_2;
+
+    /// `x` wrapped into [−π, π).
+    fn wrap_pi(x: f64) -> f64 {
+        (x + PI).rem_euclid(TAU) - PI
+    }
 
     fn leg() -> Leg {
         Body::default_estimate().legs[0]
@@ -651,7 +663,7 @@ mod tests {
                         continue;
                     }
                     for j in 0..5 {
-                        let d = angular_distance(q.0[j], want[j]);
+                        let d = wrap_pi(q.0[j] - want[j]).abs();
                         assert!(
                             d < 1e-9,
                             "{foot:?} {dir:?} joint {}: {q:?} vs {want:?}",
@@ -663,6 +675,16 @@ mod tests {
             }
         }
         assert!(checked > 2000, "{checked}");
+    }
+
+    #[test]
+    fn wrap_pi_wraps_any_angle() {
+        for x in [0.0, 1.0, -3.0, PI, -PI, 3.5, -3.5, 7.0, -7.0, 40.0, -1e6] {
+            let w = wrap_pi(x);
+            assert!((-PI..=PI).contains(&w), "{x} -> {w}");
+            let k = (x - w) / TAU;
+            assert!((k - k.round()).abs() < 1e-9, "{x} -> {w}");
+        }
     }
 
     #[test]

@@ -8,7 +8,7 @@
 use std::hint::black_box;
 use std::time::Duration;
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_main, Criterion};
 use hexapod_gait::{GaitKind, GaitParams, GaitPlanner, MotionCommand};
 
 const DT: f64 = 0.01;
@@ -31,7 +31,12 @@ fn planner(gait: GaitKind) -> (GaitPlanner, [MotionCommand; 2]) {
         roll: -0.02,
         gait,
     };
-    let b = MotionCommand { vx: 0.058, yaw_rate: 0.21, pitch: 0.035, ..a };
+    let b = MotionCommand {
+        vx: 0.058,
+        yaw_rate: 0.21,
+        pitch: 0.035,
+        ..a
+    };
     for _ in 0..500 {
         p.step(&a, DT);
     }
@@ -53,11 +58,19 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group! {
-    name = benches;
+// `criterion_group!` generates an undocumented `pub fn`.
+#[allow(missing_docs)]
+mod group {
+    use super::{bench, Criterion, Duration};
+    use criterion::criterion_group;
+
+    criterion_group! {
+        name = benches;
     config = Criterion::default()
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(2));
-    targets = bench
+        targets = bench
+    }
 }
+use group::benches;
 criterion_main!(benches);

@@ -383,7 +383,22 @@ fn a_killed_childs_stale_node_is_cleaned_up() {
 
     let removed = ipc::cleanup_dead_nodes::<Ipc>().expect("cleanup");
     for dead in removed.iter().filter(|d| d.name == child_node) {
-        assert_eq!(dead.result, Ok(()));
+        // Tests run in parallel and every node creation cleans dead nodes too: another
+        // cleaner may be at it at this very moment.
+        assert!(
+            matches!(
+                dead.result,
+                Ok(())
+                    | Err(iceoryx2::node::NodeCleanupFailure::AnotherInstanceIsCleaningUpTheNode)
+            ),
+            "{:?}",
+            dead.result
+        );
+    }
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while !nodes_named(&child_node).is_empty() && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        let _ = ipc::cleanup_dead_nodes::<Ipc>();
     }
     assert!(nodes_named(&child_node).is_empty(), "stale node removed");
     assert_eq!(

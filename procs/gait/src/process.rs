@@ -153,11 +153,7 @@ pub fn run(args: GaitArgs) -> Result<(), GaitProcessError> {
         Some(i) => i,
         None => ipc::instance_from_env().map_err(GaitProcessError::Instance)?,
     };
-    if cfg.rt.enabled {
-        if let Some(rt) = cfg.rt.process.get("gait") {
-            rt_config::rt::apply(rt);
-        }
-    }
+    rt_config::rt::apply(&cfg.rt_for("gait"));
     let params = GaitParams::from_config(&cfg.gait);
     let mut planner = GaitPlanner::new(params, default_feet(&cfg.robot))
         .map_err(|e| GaitProcessError::Params(e.to_string()))?;

@@ -128,11 +128,7 @@ pub fn run(args: IkArgs) -> Result<(), IkProcessError> {
         Some(i) => i,
         None => ipc::instance_from_env().map_err(IkProcessError::Instance)?,
     };
-    if cfg.rt.enabled {
-        if let Some(rt) = cfg.rt.process.get("ik") {
-            rt_config::rt::apply(rt);
-        }
-    }
+    rt_config::rt::apply(&cfg.rt_for("ik"));
     let body = Body::from_config(&cfg.robot).map_err(IkProcessError::Geometry)?;
     // Hold angles before the first sample: the standing pose.
     let standing = crate::default_foot_points(&cfg.robot);

@@ -253,11 +253,7 @@ pub fn run(args: TeleopArgs) -> Result<(), TeleopError> {
         // A token on loopback is still honoured when configured.
         settings.token = cfg.teleop.token.clone();
     }
-    if cfg.rt.enabled {
-        if let Some(rt) = cfg.rt.process.get("teleop") {
-            rt_config::rt::apply(rt);
-        }
-    }
+    rt_config::rt::apply(&cfg.rt_for("teleop"));
 
     let node = ipc::create_node::<Ipc>(
         "teleop",

@@ -140,6 +140,7 @@ fn cycle_bench(reads: u8, cycles: usize) {
             t_us: e.t_us,
             dir: if e.tx { Dir::Tx } else { Dir::Rx },
             bytes: e.frame().to_vec(),
+            cycle_start: e.cycle_start,
         })
         .collect();
     let summary = trace::check(

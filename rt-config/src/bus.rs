@@ -71,6 +71,13 @@ pub struct ServoSimConfig {
     pub load_torque_nm: f64,
     /// Seed of the simulated sensor noise.
     pub seed: u64,
+    /// Response timeout the bus uses when it drives the simulator, µs (instead of
+    /// [`BusConfig::response_timeout_us`]): every round trip through the pseudo-terminal adds
+    /// the operating system's wake-ups of the simulator and of the pty's flush work, which a
+    /// real UART does not have.
+    pub host_response_timeout_us: u32,
+    /// Time the bus waits for the echo of a frame when it drives the simulator, µs.
+    pub host_echo_timeout_us: u32,
     /// Directory where each servo's persistent registers (ID, baud) are stored; `None` keeps
     /// them in memory.
     #[serde(default, skip_serializing_if = "Option::is_none")]

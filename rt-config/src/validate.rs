@@ -460,6 +460,17 @@ impl Config {
             );
         }
         ck.finite("servo_sim.load_torque_nm", s.load_torque_nm);
+        for (key, v) in [
+            (
+                "servo_sim.host_response_timeout_us",
+                s.host_response_timeout_us,
+            ),
+            ("servo_sim.host_echo_timeout_us", s.host_echo_timeout_us),
+        ] {
+            if !(100..=1_000_000).contains(&v) {
+                ck.fail(key, format!("{v} is outside 100 ..= 1000000 us"));
+            }
+        }
         if s.storage_dir
             .as_ref()
             .is_some_and(|p| p.as_os_str().is_empty())

@@ -19,7 +19,9 @@ fn defaults_parse_and_validate() {
     // The launch entries inherit [rt.process.<name>].
     assert_eq!(c.launch.process("bus").unwrap().rt.priority, Some(80));
     assert_eq!(c.rt_for("bus").priority, Some(80));
-    assert_eq!(c.rt_for("servo-sim").priority, None);
+    // The simulator stands in for hardware: above the bus.
+    assert_eq!(c.rt_for("servo-sim").priority, Some(85));
+    assert!(c.servo_sim.host_response_timeout_us > c.bus.response_timeout_us);
 }
 
 #[test]

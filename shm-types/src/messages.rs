@@ -375,8 +375,9 @@ pub struct BusStats {
     pub cycle_time_max_us: u32,
     /// Mean cycle duration so far; 0 before the first. `[µs]`
     pub cycle_time_mean_us: f32,
-    /// From the teleop input of the targets in the last target frame to that frame's first
-    /// byte on the wire; [`NOT_AVAILABLE_US`] when the targets derive from no input. `[µs]`
+    /// Input to wire: from a teleop input's receive time to the first byte of the first target
+    /// frame that carries targets derived from it, reported in the cycle that sent that frame;
+    /// [`NOT_AVAILABLE_US`] in cycles that carry no new input. `[µs]`
     pub input_to_wire_last_us: u32,
     /// What the bus is doing with the servos, a [`BusState`] code. `[code]`
     pub state: u8,

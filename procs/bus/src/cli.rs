@@ -25,6 +25,10 @@ pub enum TraceCommand {
 pub struct CheckArgs {
     /// The trace file (`# hexapod-bus-trace v1 baud=...`).
     pub file: PathBuf,
+    /// Also fail on line faults (damaged frames from the servos' side), not only on the
+    /// host's rule violations.
+    #[arg(long)]
+    pub strict: bool,
     /// Minimum idle line between frames, µs.
     #[arg(long, default_value_t = Rules::THESIS.inter_frame_gap_us)]
     pub gap_us: u32,
@@ -68,7 +72,8 @@ fn check_file(a: &CheckArgs) -> ExitCode {
     };
     let summary = trace::check(&parsed, rules);
     println!("{}: {summary}", a.file.display());
-    if summary.passed() {
+    let line_ok = !a.strict || summary.line_faults.is_empty();
+    if summary.passed() && line_ok {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
@@ -79,7 +84,8 @@ fn check_file(a: &CheckArgs) -> ExitCode {
 #[derive(Debug, Clone, Args)]
 pub struct BusArgs {
     /// Serial device; default: `bus.port` of the configuration, else the simulator's pty link
-    /// (`servo_sim.link_path`).
+    /// (`servo_sim.link_path`), driven with the simulator's timeouts
+    /// (`servo_sim.host_response_timeout_us`, `servo_sim.host_echo_timeout_us`).
     #[arg(long)]
     pub port: Option<PathBuf>,
     /// Configuration file (default search: $HEXAPOD_CONFIG, ./hexapod.toml, built-ins).
@@ -113,11 +119,19 @@ impl BusArgs {
             Some(name) => Instance::new(name).map_err(BusError::Instance)?,
             None => shm_types::ipc::instance_from_env().map_err(BusError::Instance)?,
         };
+        // No port anywhere: the bus drives the simulator behind its pty link, with the
+        // simulator's round-trip timeouts (see `servo_sim.host_response_timeout_us`).
+        let simulated = self.port.is_none() && cfg.bus.port.is_none();
         let port = self
             .port
             .clone()
             .or_else(|| cfg.bus.port.clone())
             .unwrap_or_else(|| cfg.servo_sim.link_path.clone());
+        let mut schedule = ScheduleConfig::from_config(&cfg.bus, &cfg.safety);
+        if simulated {
+            schedule.response_timeout_us = cfg.servo_sim.host_response_timeout_us;
+            schedule.echo_timeout_us = cfg.servo_sim.host_echo_timeout_us;
+        }
         let duration = match self.duration {
             None => None,
             Some(s) if s.is_finite() && s >= 0.0 => Some(Duration::from_secs_f64(s)),
@@ -129,7 +143,7 @@ impl BusArgs {
         };
         Ok(BusOptions {
             port,
-            schedule: ScheduleConfig::from_config(&cfg.bus, &cfg.safety),
+            schedule,
             joints: cfg
                 .robot
                 .legs

@@ -383,6 +383,8 @@ pub struct WireEvent {
     pub t_us: u64,
     /// Sent by the host (true) or received (false).
     pub tx: bool,
+    /// The first frame of a scheduler cycle (the trace marks it with a `# cycle` line).
+    pub cycle_start: bool,
     /// Bytes used in `bytes`.
     pub len: u8,
     /// The frame bytes (garbage bytes that formed no frame are recorded as they came).
@@ -476,6 +478,8 @@ pub struct Scheduler {
     check_pending: Option<(u64, usize, [u8; MAX_FRAME_LEN])>,
     wire_frames: usize,
     tap_on: bool,
+    /// The next transmitted frame is the first of a cycle.
+    tap_cycle_mark: bool,
     tap: [WireEvent; TAP_DEPTH],
     tap_head: usize,
     tap_len: usize,
@@ -523,6 +527,7 @@ impl Scheduler {
         let ev = WireEvent {
             t_us: 0,
             tx: false,
+            cycle_start: false,
             len: 0,
             bytes: [0; 32],
         };
@@ -561,6 +566,7 @@ impl Scheduler {
             check_pending: None,
             wire_frames: 0,
             tap_on: false,
+            tap_cycle_mark: false,
             tap: [ev; TAP_DEPTH],
             tap_head: 0,
             tap_len: 0,
@@ -657,6 +663,7 @@ impl Scheduler {
         let mut ev = WireEvent {
             t_us,
             tx,
+            cycle_start: tx && core::mem::take(&mut self.tap_cycle_mark),
             len: 0,
             bytes: [0; 32],
         };
@@ -910,6 +917,7 @@ impl Scheduler {
         if !self.cycle_started {
             self.cycle_started = true;
             self.cycle.start_us = now;
+            self.tap_cycle_mark = true;
         }
         self.cycle.frames = self.cycle.frames.saturating_add(1);
         match f.kind {
@@ -1265,6 +1273,7 @@ mod tests {
                         t_us: e.t_us,
                         dir: if e.tx { trace::Dir::Tx } else { trace::Dir::Rx },
                         bytes: e.frame().to_vec(),
+                        cycle_start: e.cycle_start,
                     })
                     .collect(),
             }
@@ -1518,10 +1527,12 @@ mod tests {
         );
         assert!(c.retries > 0);
         assert_eq!(c.rule_violations, 0);
-        // The trace shows the corrupted frames as bad CRCs, and nothing else.
+        // The trace shows the corrupted frames as bad CRCs (line faults, not the host's rule
+        // violations), and nothing else.
         let summary = trace::check(&rig.trace(), Rules::THESIS);
-        assert_eq!(summary.violations.len() as u64, c.crc_errors);
-        assert!(summary.violations.iter().all(|v| matches!(
+        assert!(summary.passed(), "{summary}");
+        assert_eq!(summary.line_faults.len() as u64, c.crc_errors);
+        assert!(summary.line_faults.iter().all(|v| matches!(
             v,
             trace::Violation::BadCrc {
                 dir: trace::Dir::Rx,

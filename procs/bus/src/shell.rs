@@ -9,10 +9,16 @@
 //!   │   Transmit  -> write(fd); on_transmitted(now) │ ring │ buffered file writes │
 //!   │   WaitUntil -> clock_nanosleep(ABS) + spin    │ ───► │                      │
 //!   │   WaitRx    -> ppoll(fd, deadline); read      │      └──────────────────────┘
-//!   │ cycle done: publish ServoFeedback, BusStats,  │
-//!   │             Heartbeat (every 100 ms)          │
-//!   └──────────────────────────────────────────────┘
+//!   │ cycle done: post ServoFeedback, BusStats,     │ SPSC │ bus-publish thread   │
+//!   │             Heartbeat (every 100 ms)          │ ───► │ iceoryx2 publishers  │
+//!   └──────────────────────────────────────────────┘ ring └──────────────────────┘
 //! ```
+//!
+//! The RT thread reads its input (the latest joint targets) through iceoryx2 itself, which
+//! does not allocate, but it does not publish: iceoryx2 0.10 allocates when it loans a
+//! sample, so the feedback, statistics and heartbeats of each cycle go through a second
+//! preallocated ring ([`Outbox`]) to a normal-priority thread that owns the publishers. A full
+//! ring drops the cycle's telemetry and counts it ([`ShellCounters::telemetry_dropped`]).
 //!
 //! The steady-state loop ([`BusLoop::run_cycle`]) allocates nothing and logs nothing: the
 //! scheduler uses fixed arrays, reads and writes go straight to the file descriptor through
@@ -246,6 +252,62 @@ pub struct ShellCounters {
     pub trace_dropped: u64,
     /// Cycles in which a frame started more than one frame slot after its earliest time.
     pub missed_cycles: u64,
+    /// Cycles whose telemetry was dropped because the publisher thread fell behind.
+    pub telemetry_dropped: u64,
+}
+
+/// Cycles of telemetry the [`Outbox`] ring holds (about 0.6 s of cycles).
+pub const OUTBOX_CYCLES: usize = 64;
+
+/// What one cycle hands the publisher thread.
+#[derive(Debug, Clone, Copy)]
+pub struct CycleTelemetry {
+    /// Servo feedback as of the cycle's end.
+    pub feedback: ServoFeedback,
+    /// Bus statistics after the cycle.
+    pub stats: BusStats,
+    /// A heartbeat to publish, when one is due.
+    pub heartbeat: Option<Heartbeat>,
+    /// `input_time_ns` of the joint targets in use (stamped into every message).
+    pub input_time_ns: u64,
+}
+
+/// The RT thread's end of the telemetry hand-off: a preallocated wait-free ring and a wake-up
+/// of the publisher thread (`Thread::unpark`: an atomic swap and, when the thread sleeps, one
+/// futex wake). [`Outbox::post`] neither allocates nor blocks.
+#[derive(Debug)]
+pub struct Outbox {
+    ring: rtrb::Producer<CycleTelemetry>,
+    publisher: Option<thread::Thread>,
+}
+
+impl Outbox {
+    /// A ring of [`OUTBOX_CYCLES`] and its consumer end; `publisher` (set later with
+    /// [`Outbox::set_publisher`]) is woken after each post.
+    pub fn new() -> (Self, rtrb::Consumer<CycleTelemetry>) {
+        let (ring, rx) = rtrb::RingBuffer::new(OUTBOX_CYCLES);
+        (
+            Outbox {
+                ring,
+                publisher: None,
+            },
+            rx,
+        )
+    }
+
+    /// The thread to wake after each post.
+    pub fn set_publisher(&mut self, t: thread::Thread) {
+        self.publisher = Some(t);
+    }
+
+    /// Hands over one cycle's telemetry; false (and nothing queued) when the ring is full.
+    pub fn post(&mut self, t: CycleTelemetry) -> bool {
+        let ok = self.ring.push(t).is_ok();
+        if let Some(p) = &self.publisher {
+            p.unpark();
+        }
+        ok
+    }
 }
 
 /// The real-time part of the bus process: the scheduler, the statistics it publishes and the
@@ -260,6 +322,8 @@ pub struct BusLoop {
     have_targets: bool,
     targets_seq: u64,
     input_time_ns: u64,
+    /// The input whose input-to-wire latency was last reported.
+    latency_input_ns: u64,
     rx_buf: [u8; 64],
     counters: ShellCounters,
     stats: BusStats,
@@ -286,6 +350,7 @@ impl BusLoop {
             have_targets: false,
             targets_seq: 0,
             input_time_ns: 0,
+            latency_input_ns: 0,
             rx_buf: [0; 64],
             counters: ShellCounters::default(),
             stats: BusStats::default(),
@@ -419,8 +484,15 @@ impl BusLoop {
             self.cycle_n += 1;
             s.cycle_time_mean_us = (self.cycle_sum_us as f64 / self.cycle_n as f64) as f32;
         }
-        s.input_to_wire_last_us = if r.latency_max_ns > 0 {
-            u32::try_from(r.latency_max_ns / 1000).unwrap_or(u32::MAX)
+        // Input to wire is measured once per teleop input: at the first target frame of the
+        // first cycle whose targets derive from it. Later cycles that hold the same input
+        // report nothing (the input's age is not a latency).
+        s.input_to_wire_last_us = if r.latency_first_ns > 0
+            && self.input_time_ns != 0
+            && self.input_time_ns != self.latency_input_ns
+        {
+            self.latency_input_ns = self.input_time_ns;
+            u32::try_from(r.latency_first_ns / 1000).unwrap_or(u32::MAX - 1)
         } else {
             NOT_AVAILABLE_US
         };
@@ -568,6 +640,9 @@ fn trace_writer(
             } else {
                 trace::Dir::Rx
             };
+            if ev.cycle_start {
+                trace::write_cycle_mark(&mut w)?;
+            }
             trace::write_frame(&mut w, ev.t_us, dir, ev.frame())?;
         }
         if !any {
@@ -611,15 +686,31 @@ pub fn run(opts: BusOptions) -> Result<RunSummary, BusError> {
         }
         None => (None, None),
     };
+    let (mut outbox, telemetry) = Outbox::new();
+    let pub_done = Arc::new(AtomicBool::new(false));
+    let pub_opts = opts.clone();
+    let pub_done2 = Arc::clone(&pub_done);
+    let publisher = thread::Builder::new()
+        .name("bus-publish".into())
+        .spawn(move || publisher_thread(&pub_opts, telemetry, &pub_done2))
+        .map_err(|e| BusError::Thread(e.to_string()))?;
+    outbox.set_publisher(publisher.thread().clone());
     let stop_rt = Arc::clone(&stop);
     let rt_opts = opts.clone();
     let rt = thread::Builder::new()
         .name("bus-rt".into())
-        .spawn(move || rt_thread(rt_opts, sched, producer, t0, stop_rt))
+        .spawn(move || rt_thread(rt_opts, sched, producer, outbox, t0, stop_rt))
         .map_err(|e| BusError::Thread(e.to_string()))?;
     let result = rt
         .join()
-        .map_err(|_| BusError::Thread("the bus thread panicked".into()))?;
+        .map_err(|_| BusError::Thread("the bus thread panicked".into()));
+    pub_done.store(true, Ordering::Release);
+    publisher.thread().unpark();
+    let published = publisher
+        .join()
+        .map_err(|_| BusError::Thread("the publisher thread panicked".into()))?;
+    let result = result?;
+    published?;
     if let Some((h, s)) = writer {
         s.store(true, Ordering::Release);
         match h.join() {
@@ -633,17 +724,16 @@ pub fn run(opts: BusOptions) -> Result<RunSummary, BusError> {
     result
 }
 
-fn rt_thread(
-    opts: BusOptions,
-    sched: Scheduler,
-    producer: Option<rtrb::Producer<WireEvent>>,
-    t0: u64,
-    stop: Arc<AtomicBool>,
-) -> Result<RunSummary, BusError> {
+/// Publishes what the RT thread posts until `done` is set and the ring is empty, then the
+/// `Stopping` heartbeat. Runs at normal priority; it owns its own iceoryx2 node.
+fn publisher_thread(
+    opts: &BusOptions,
+    mut rx: rtrb::Consumer<CycleTelemetry>,
+    done: &AtomicBool,
+) -> Result<(), BusError> {
     use iceoryx2::prelude::SignalHandlingMode;
-    let node = ipc::create_node::<Ipc>("bus", &opts.instance, SignalHandlingMode::Disabled)?;
-    let targets_srv = ipc::open_publish_subscribe::<Ipc, JointTargets>(&node, &opts.instance)?;
-    let targets_rx = ipc::subscriber(&targets_srv)?;
+    let node =
+        ipc::create_node::<Ipc>("bus-publish", &opts.instance, SignalHandlingMode::Disabled)?;
     let fb_srv = ipc::open_publish_subscribe::<Ipc, ServoFeedback>(&node, &opts.instance)?;
     let mut fb_tx = StampedPublisher::new(ipc::publisher(&fb_srv)?, None);
     let st_srv = ipc::open_publish_subscribe::<Ipc, BusStats>(&node, &opts.instance)?;
@@ -655,9 +745,48 @@ fn rt_thread(
         Heartbeat::new(ProcessKind::Bus, pid, ProcessState::Starting),
         0,
     );
+    loop {
+        let mut any = false;
+        while let Ok(t) = rx.pop() {
+            any = true;
+            let _ = fb_tx.publish(t.feedback, t.input_time_ns);
+            let _ = st_tx.publish(t.stats, t.input_time_ns);
+            if let Some(hb) = t.heartbeat {
+                let _ = hb_tx.publish(hb, t.input_time_ns);
+            }
+        }
+        if !any {
+            if done.load(Ordering::Acquire) && rx.is_empty() {
+                break;
+            }
+            // Woken by every post; the timeout only bounds a missed wake-up.
+            thread::park_timeout(Duration::from_millis(100));
+        }
+    }
+    let _ = hb_tx.publish(
+        Heartbeat::new(ProcessKind::Bus, pid, ProcessState::Stopping),
+        0,
+    );
+    Ok(())
+}
+
+fn rt_thread(
+    opts: BusOptions,
+    sched: Scheduler,
+    producer: Option<rtrb::Producer<WireEvent>>,
+    mut outbox: Outbox,
+    t0: u64,
+    stop: Arc<AtomicBool>,
+) -> Result<RunSummary, BusError> {
+    use iceoryx2::prelude::SignalHandlingMode;
+    let node = ipc::create_node::<Ipc>("bus", &opts.instance, SignalHandlingMode::Disabled)?;
+    let targets_srv = ipc::open_publish_subscribe::<Ipc, JointTargets>(&node, &opts.instance)?;
+    let targets_rx = ipc::subscriber(&targets_srv)?;
+    let pid = std::process::id();
 
     let mut port = SerialLine::open(&opts.port, opts.schedule.baud).map_err(BusError::Port)?;
-    tracing::info!(port = %opts.port.display(), baud = opts.schedule.baud, echo = ?opts.schedule.echo, "serial port open");
+    tracing::info!(port = %opts.port.display(), baud = opts.schedule.baud, echo = ?opts.schedule.echo,
+        response_timeout_us = opts.schedule.response_timeout_us, "serial port open");
     let report = rt_config::rt::apply(&opts.rt);
     tracing::info!(%report, "real-time set-up of the bus thread");
 
@@ -668,6 +797,7 @@ fn rt_thread(
     let end = opts.duration.map(|d| clock.now_us() + d.as_micros() as u64);
     let mut next_hb = 0u64;
     let mut receive_errors = 0u64;
+    let mut telemetry_dropped = 0u64;
     while !stop.load(Ordering::Relaxed) {
         let latest = match ipc::latest(&targets_rx) {
             Ok(t) => t,
@@ -676,20 +806,17 @@ fn rt_thread(
                 None
             }
         };
-        let r = match lp.run_cycle(&mut port, &mut clock, latest.as_ref()) {
-            Ok(r) => r,
-            Err(_) => {
-                // A malformed sample: counted, the cycle runs with the last good targets.
-                receive_errors += 1;
-                lp.run_cycle(&mut port, &mut clock, None)
-                    .map_err(BusError::Schedule)?
-            }
-        };
+        if lp
+            .run_cycle(&mut port, &mut clock, latest.as_ref())
+            .is_err()
+        {
+            // A malformed sample: counted, the cycle runs with the last good targets.
+            receive_errors += 1;
+            lp.run_cycle(&mut port, &mut clock, None)
+                .map_err(BusError::Schedule)?;
+        }
         let now = clock.now_us();
-        let input = lp.input_time_ns();
-        let _ = fb_tx.publish(lp.feedback(now), input);
-        let _ = st_tx.publish(lp.stats(), input);
-        if now >= next_hb {
+        let heartbeat = (now >= next_hb).then(|| {
             next_hb = now + HEARTBEAT_PERIOD_US;
             let state = if lp.had_io_error() {
                 ProcessState::Degraded
@@ -704,20 +831,26 @@ fn rt_thread(
                 + c.timeouts
                 + c.collisions
                 + c.rule_violations;
-            let _ = hb_tx.publish(hb, input);
+            hb
+        });
+        let posted = outbox.post(CycleTelemetry {
+            feedback: lp.feedback(now),
+            stats: lp.stats(),
+            heartbeat,
+            input_time_ns: lp.input_time_ns(),
+        });
+        if !posted {
+            telemetry_dropped += 1;
         }
-        let _ = r;
         if end.is_some_and(|e| now >= e) {
             break;
         }
     }
-    let _ = hb_tx.publish(
-        Heartbeat::new(ProcessKind::Bus, pid, ProcessState::Stopping),
-        0,
-    );
+    let mut shell = *lp.counters();
+    shell.telemetry_dropped = telemetry_dropped;
     let summary = RunSummary {
         counters: *lp.scheduler().counters(),
-        shell: *lp.counters(),
+        shell,
         stats: lp.stats(),
     };
     tracing::info!(
@@ -730,6 +863,7 @@ fn rt_thread(
         rule_violations = summary.counters.rule_violations,
         io_errors = summary.shell.io_errors,
         trace_dropped = summary.shell.trace_dropped,
+        telemetry_dropped = summary.shell.telemetry_dropped,
         "bus stopped"
     );
     Ok(summary)

@@ -37,10 +37,21 @@
 //! gap rule applied after the response. Without a response it can only check the gap after
 //! the request, since the trace does not carry the timeout.
 //!
-//! Cycles are counted from the target writes: a cycle starts at each target write to the
-//! servo that received the first target write of the trace, unless no other servo was written
-//! since the last start (then it is a retry of that write, inside the cycle). The summary gives the cycle
-//! period, and which complete cycles missed a target write to a servo that the trace writes.
+//! Cycles: the bus marks the first frame of each scheduler cycle with a comment line
+//! `# cycle` before it, and a cycle runs from one mark to the next (a cycle without target
+//! writes, such as the motor-enable frames before the first targets, is not counted). A trace
+//! without marks (written by hand, or by another tool) is cut into cycles from the target
+//! writes: a cycle starts at each target write to the servo that received the first target
+//! write of the trace, unless no other servo was written since the last start (then it is a
+//! retry of that write, inside the cycle); a retried write to that servo at the end of a
+//! cycle then looks like a short cycle. The summary gives the cycle period, and which
+//! complete cycles missed a target write to a servo that the trace writes.
+//!
+//! Damaged frames from the servos' side (an RX frame with a bad CRC or no valid frame in it,
+//! what a collision or line noise leaves) are line faults: the host is expected to notice,
+//! count and retry them, so they are listed ([`Summary::line_faults`]) but are not rule
+//! violations; `hexapod trace check --strict` fails on them too. A damaged host (TX) frame is
+//! a violation.
 
 use std::fmt;
 use std::io::{self, Write};
@@ -52,6 +63,16 @@ use crate::rules::{frame_us, Rules};
 
 /// First words of the header line.
 pub const HEADER_PREFIX: &str = "# hexapod-bus-trace v1";
+/// The comment line before the first frame of each scheduler cycle.
+pub const CYCLE_MARK: &str = "# cycle";
+
+/// Writes the cycle mark line ([`CYCLE_MARK`]).
+///
+/// # Errors
+/// The writer's error.
+pub fn write_cycle_mark<W: Write>(w: &mut W) -> io::Result<()> {
+    writeln!(w, "{CYCLE_MARK}")
+}
 
 /// Who sent a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -103,6 +124,8 @@ pub struct Record {
     pub dir: Dir,
     /// The bytes.
     pub bytes: Vec<u8>,
+    /// A [`CYCLE_MARK`] line precedes the frame: it is the first of a scheduler cycle.
+    pub cycle_start: bool,
 }
 
 /// A parsed trace.
@@ -174,6 +197,7 @@ fn parse_header(line: &str) -> Option<u32> {
 pub fn parse(text: &str) -> Result<Trace, TraceParseError> {
     let mut baud = None;
     let mut records = Vec::new();
+    let mut cycle_start = false;
     for (i, raw) in text.lines().enumerate() {
         let line = i + 1;
         let l = raw.trim();
@@ -190,6 +214,9 @@ pub fn parse(text: &str) -> Result<Trace, TraceParseError> {
             continue;
         }
         if l.starts_with('#') {
+            if l == CYCLE_MARK {
+                cycle_start = true;
+            }
             continue;
         }
         let mut words = l.split_whitespace();
@@ -218,6 +245,7 @@ pub fn parse(text: &str) -> Result<Trace, TraceParseError> {
             t_us,
             dir,
             bytes,
+            cycle_start: core::mem::take(&mut cycle_start),
         });
     }
     let baud = baud.ok_or(TraceParseError::MissingHeader)?;
@@ -422,6 +450,8 @@ pub struct Checker {
     cycle_start: Option<(u64, usize)>,
     cycle_targets: [u64; 4],
     cycles: usize,
+    /// Cycles come from [`Checker::begin_cycle`] marks.
+    marked: bool,
     /// Running totals.
     pub totals: Totals,
 }
@@ -471,6 +501,7 @@ impl Checker {
             cycle_start: None,
             cycle_targets: [0; 4],
             cycles: 0,
+            marked: false,
             totals: Totals::default(),
         }
     }
@@ -627,7 +658,31 @@ impl Checker {
         }
     }
 
+    /// Starts a cycle at the frame of `line` (a [`CYCLE_MARK`] before it) and ends the one
+    /// before, if it wrote any target. From the first call on, cycles come from the marks only.
+    pub fn begin_cycle(&mut self, line: usize, t_us: u64, mut sink: impl FnMut(CheckEvent)) {
+        self.marked = true;
+        if let Some((start, l0)) = self.cycle_start {
+            if self.cycle_targets.iter().any(|&w| w != 0) {
+                sink(CheckEvent::Cycle(CycleSeen {
+                    index: self.cycles,
+                    line: l0,
+                    start_us: start,
+                    period_us: t_us - start.min(t_us),
+                    targets: self.cycle_targets,
+                }));
+                self.cycles += 1;
+            }
+        }
+        self.cycle_start = Some((t_us, line));
+        self.cycle_targets = [0; 4];
+    }
+
     fn cycle_mark(&mut self, line: usize, t_us: u64, id: u8, sink: &mut impl FnMut(CheckEvent)) {
+        if self.marked {
+            bit_set(&mut self.cycle_targets, id);
+            return;
+        }
         let first = *self.cycle_servo.get_or_insert(id);
         // A write to the first servo starts a new cycle, unless no other servo has been
         // written since the last start (a retry of the first servo's write).
@@ -721,6 +776,9 @@ pub struct Summary {
     pub missing_targets: Vec<MissingTargets>,
     /// Every broken rule, in line order.
     pub violations: Vec<Violation>,
+    /// Damaged frames from the servos' side (RX `BadCrc` / `BadFrame`), in line order: faults
+    /// of the line the host must handle, not rule violations.
+    pub line_faults: Vec<Violation>,
 }
 
 impl Summary {
@@ -743,11 +801,20 @@ pub fn check(trace: &Trace, rules: Rules) -> Summary {
     });
     let mut violations = Vec::new();
     let mut cycles = Vec::new();
+    let mut line_faults = Vec::new();
     for r in &trace.records {
-        checker.feed(r.line, r.t_us, r.dir, &r.bytes, |e| match e {
+        let mut sink = |e| match e {
+            CheckEvent::Violation(
+                v @ (Violation::BadCrc { dir: Dir::Rx, .. }
+                | Violation::BadFrame { dir: Dir::Rx, .. }),
+            ) => line_faults.push(v),
             CheckEvent::Violation(v) => violations.push(v),
             CheckEvent::Cycle(c) => cycles.push(c),
-        });
+        };
+        if r.cycle_start {
+            checker.begin_cycle(r.line, r.t_us, &mut sink);
+        }
+        checker.feed(r.line, r.t_us, r.dir, &r.bytes, &mut sink);
     }
     let mut all = [0u64; 4];
     for c in &cycles {
@@ -784,6 +851,7 @@ pub fn check(trace: &Trace, rules: Rules) -> Summary {
         servos,
         missing_targets,
         violations,
+        line_faults,
     }
 }
 
@@ -839,6 +907,19 @@ impl fmt::Display for Summary {
                     "  cycle {} (from line {}): servos {:?}",
                     m.cycle, m.line, m.servos
                 )?;
+            }
+        }
+        if !self.line_faults.is_empty() {
+            writeln!(
+                f,
+                "line faults (damaged servo frames the host handled): {}",
+                self.line_faults.len()
+            )?;
+            for v in self.line_faults.iter().take(10) {
+                writeln!(f, "  {v}")?;
+            }
+            if self.line_faults.len() > 10 {
+                writeln!(f, "  ... and {} more", self.line_faults.len() - 10)?;
             }
         }
         if self.violations.is_empty() {
@@ -954,6 +1035,53 @@ mod tests {
     }
 
     #[test]
+    fn a_damaged_host_frame_is_a_violation() {
+        // Line 3 is the first target write (to servo 1).
+        let bad = edit(&good_trace(), 3, |l| {
+            l.replace(" F8 ", " F9 ").replacen("F8 F0", "F8 F1", 1)
+        });
+        let s = check(&parse(&bad).unwrap(), Rules::THESIS);
+        assert!(!s.passed(), "{s}");
+        assert_eq!(s.violations[0].line(), 3, "{s}");
+        assert!(s.line_faults.is_empty(), "{s}");
+    }
+
+    #[test]
+    fn cycle_marks_keep_a_retried_write_to_the_first_servo_inside_its_cycle() {
+        // Each cycle: writes to servos 1..=4, then a retry of servo 1's write (its echo was
+        // damaged), marked as the bus marks them. Without marks the retry would start a cycle.
+        let mut out = Vec::new();
+        write_header(&mut out, 1_000_000).unwrap();
+        let mut t = 0;
+        for _ in 0..4 {
+            write_cycle_mark(&mut out).unwrap();
+            for id in 1..=4u8 {
+                write_frame(&mut out, t, Dir::Tx, &target(id, 24000)).unwrap();
+                t += 300;
+            }
+            t += 5000;
+            write_frame(&mut out, t, Dir::Tx, &target(1, 24000)).unwrap();
+            t += 5200;
+        }
+        let text = String::from_utf8(out).unwrap();
+        let marked = check(&parse(&text).unwrap(), Rules::THESIS);
+        assert!(marked.passed(), "{marked}");
+        assert_eq!(marked.cycles, 3, "{marked}");
+        assert!(marked.every_servo_every_cycle(), "{marked}");
+        assert_eq!(marked.cycle.unwrap().median_us, 4 * 300 + 5000 + 5200);
+        // The same frames without the marks: the heuristic sees the retries as cycles.
+        let unmarked: String = text
+            .lines()
+            .filter(|l| *l != CYCLE_MARK)
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let s = check(&parse(&unmarked).unwrap(), Rules::THESIS);
+        assert_eq!(s.cycles, 4, "{s}");
+        // From a cycle's first write to its retry of that write, seen as a cycle start.
+        assert_eq!(s.cycle.unwrap().min_us, 4 * 300 + 5000, "{s}");
+    }
+
+    #[test]
     fn a_bad_crc_is_diagnosed_at_its_line() {
         let bad = edit(&good_trace(), 12, |l| {
             let mut w: Vec<String> = l.split(' ').map(str::to_string).collect();
@@ -966,8 +1094,12 @@ mod tests {
             w.join(" ")
         });
         let s = check(&parse(&bad).unwrap(), Rules::THESIS);
-        assert_eq!(s.violations.len(), 1, "{s}");
-        assert_eq!(s.violations[0].to_string(), "bad CRC at line 12 (RX)");
+        // A damaged response is a line fault the host handles, not a rule violation.
+        assert!(s.violations.is_empty(), "{s}");
+        assert!(s.passed());
+        assert_eq!(s.line_faults.len(), 1, "{s}");
+        assert_eq!(s.line_faults[0].to_string(), "bad CRC at line 12 (RX)");
+        assert!(s.to_string().contains("line faults"), "{s}");
     }
 
     #[test]
@@ -1104,7 +1236,8 @@ mod tests {
                 line: 2,
                 t_us: 42,
                 dir: Dir::Tx,
-                bytes: vec![0xF8, 0x0A]
+                bytes: vec![0xF8, 0x0A],
+                cycle_start: false,
             }]
         );
     }

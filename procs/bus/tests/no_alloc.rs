@@ -2,8 +2,8 @@
 //!
 //! A counting global allocator wraps the system allocator; after a warm-up, thousands of
 //! cycles of the real loop body ([`BusLoop::run_cycle`]: scheduler, online rule checker,
-//! statistics, feedback, trace ring) run against a fake port in virtual time, with fresh
-//! targets every cycle, reads, corrupted responses, a silent servo and collisions, and the
+//! statistics, feedback, trace ring, and the telemetry hand-off [`Outbox::post`]) run
+//! against a fake port in virtual time, with fresh targets every cycle, reads, corrupted responses, a silent servo and collisions, and the
 //! test asserts that not one allocation happened. `harness = false`: the test harness itself
 //! would allocate (threads, output capture) while we count.
 
@@ -18,9 +18,9 @@ use std::rc::Rc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use hexapod_bus::schedule::{ScheduleConfig, Scheduler};
-use hexapod_bus::shell::{BusLoop, Clock, Port};
+use hexapod_bus::shell::{BusLoop, Clock, CycleTelemetry, Outbox, Port};
 use hexapod_bus::virtual_time::{Faults, IdealServos, VirtualLine};
-use shm_types::JointTargets;
+use shm_types::{Heartbeat, JointTargets, ProcessKind, ProcessState};
 
 struct Counting;
 
@@ -114,6 +114,8 @@ fn main() {
         }),
     };
     let mut targets = JointTargets::default();
+    let (mut outbox, mut telemetry) = Outbox::new();
+    outbox.set_publisher(std::thread::current());
     let mut run = |n: u32, lp: &mut BusLoop, targets: &mut JointTargets| {
         let mut frames = 0u64;
         for i in 0..n {
@@ -128,9 +130,21 @@ fn main() {
             let r = lp
                 .run_cycle(&mut port, &mut clock, Some(&*targets))
                 .expect("cycle");
-            let fb = lp.feedback(now.get());
-            let st = lp.stats();
-            std::hint::black_box((fb, st, r));
+            // The hand-off to the publisher thread, as the RT thread does it (the heartbeat
+            // every tenth cycle); this test thread stands in for the publisher.
+            let heartbeat =
+                (i % 10 == 0).then(|| Heartbeat::new(ProcessKind::Bus, 1, ProcessState::Ready));
+            let posted = outbox.post(CycleTelemetry {
+                feedback: lp.feedback(now.get()),
+                stats: lp.stats(),
+                heartbeat,
+                input_time_ns: lp.input_time_ns(),
+            });
+            assert!(posted, "the outbox is drained every cycle");
+            while let Ok(t) = telemetry.pop() {
+                std::hint::black_box(t);
+            }
+            std::hint::black_box(r);
             while let Ok(ev) = consumer.pop() {
                 frames += u64::from(ev.len > 0);
             }

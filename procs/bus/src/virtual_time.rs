@@ -14,7 +14,7 @@ use servo_fw::protocol::{Direction, ErrorCode, Operation, Payload, Receiver, Req
 use servo_fw::registers::Register;
 
 use crate::rules::frame_us;
-use crate::schedule::{Action, CycleReport, ScheduleError, Scheduler, TargetsIn};
+use crate::schedule::{Action, CycleReport, ScheduleError, Scheduler, TargetsIn, WireEvent};
 
 /// The line behind the host's UART, in virtual time.
 pub trait VirtualLine {
@@ -40,32 +40,50 @@ pub fn run_cycle<L: VirtualLine + ?Sized>(
     now: &mut u64,
     targets: Option<TargetsIn<'_>>,
 ) -> Result<CycleReport, ScheduleError> {
+    run_cycle_traced(sched, line, now, targets, |_| {})
+}
+
+/// [`run_cycle`] that drains the scheduler's wire tap after every step and hands each
+/// [`WireEvent`] to `on_wire` in wire order: with [`Scheduler::set_wire_tap`] on, this is the
+/// bus trace of the cycle (the trace recorder of deterministic replay). With the tap off,
+/// `on_wire` is never called.
+///
+/// # Errors
+/// The errors of [`Scheduler::begin_cycle`].
+pub fn run_cycle_traced<L: VirtualLine + ?Sized>(
+    sched: &mut Scheduler,
+    line: &mut L,
+    now: &mut u64,
+    targets: Option<TargetsIn<'_>>,
+    mut on_wire: impl FnMut(&WireEvent),
+) -> Result<CycleReport, ScheduleError> {
     sched.begin_cycle(*now, targets)?;
     let mut buf = [0u8; 1];
     loop {
-        match sched.poll(*now) {
+        let done = match sched.poll(*now) {
             Action::Transmit(t) => {
                 line.send(t.bytes, *now);
                 sched.on_transmitted(*now);
+                None
             }
-            Action::WaitUntil(t) | Action::WaitRx { deadline: t } => match line.next_rx_us() {
-                Some(rx) if rx <= t => {
-                    *now = (*now).max(rx);
-                    let n = line.advance(*now, &mut buf);
-                    if n > 0 {
-                        sched.on_rx_bytes(&buf[..n], *now);
-                    }
+            Action::WaitUntil(t) | Action::WaitRx { deadline: t } => {
+                // Jump to the next received byte if it comes before the deadline.
+                let at = line.next_rx_us().filter(|&rx| rx <= t).unwrap_or(t);
+                *now = (*now).max(at);
+                let n = line.advance(*now, &mut buf);
+                if n > 0 {
+                    sched.on_rx_bytes(&buf[..n], *now);
                 }
-                _ => {
-                    *now = (*now).max(t);
-                    let n = line.advance(*now, &mut buf);
-                    if n > 0 {
-                        sched.on_rx_bytes(&buf[..n], *now);
-                    }
-                }
-            },
-            Action::CycleDone(r) => return Ok(r),
-            Action::Idle => return Err(ScheduleError::CycleInProgress),
+                None
+            }
+            Action::CycleDone(r) => Some(Ok(r)),
+            Action::Idle => Some(Err(ScheduleError::CycleInProgress)),
+        };
+        while let Some(ev) = sched.pop_wire_event() {
+            on_wire(&ev);
+        }
+        if let Some(r) = done {
+            return r;
         }
     }
 }

@@ -117,6 +117,19 @@ pub fn solve_sample(
     msg
 }
 
+/// The held angles before the first sample: the standing pose (the default foot points,
+/// feet straight down); a leg whose standing pose does not solve holds all zeros. Pure: the
+/// process and the replay pipeline share it.
+pub fn standing_hold(body: &Body, robot: &rt_config::RobotConfig) -> [JointAngles; LEGS] {
+    let standing = crate::default_foot_points(robot);
+    let down = Vector3::new(0.0, 0.0, -1.0);
+    let outcomes = body.solve_body(&standing, &[down; LEGS]);
+    core::array::from_fn(|leg| match outcomes[leg] {
+        IkOutcome::Solved(q) | IkOutcome::Clamped { angles: q, .. } => q,
+        IkOutcome::Rejected(_) => JointAngles([0.0; JOINTS_PER_LEG]),
+    })
+}
+
 /// Runs the IK process until SIGTERM/SIGINT or `--duration`.
 ///
 /// # Errors
@@ -130,14 +143,7 @@ pub fn run(args: IkArgs) -> Result<(), IkProcessError> {
     };
     rt_config::rt::apply(&cfg.rt_for("ik"));
     let body = Body::from_config(&cfg.robot).map_err(IkProcessError::Geometry)?;
-    // Hold angles before the first sample: the standing pose.
-    let standing = crate::default_foot_points(&cfg.robot);
-    let down = Vector3::new(0.0, 0.0, -1.0);
-    let mut hold: [JointAngles; LEGS] =
-        core::array::from_fn(|leg| match body.solve_body(&standing, &[down; LEGS])[leg] {
-            IkOutcome::Solved(q) | IkOutcome::Clamped { angles: q, .. } => q,
-            IkOutcome::Rejected(_) => JointAngles([0.0; JOINTS_PER_LEG]),
-        });
+    let mut hold = standing_hold(&body, &cfg.robot);
 
     let node = ipc::create_node::<Ipc>(
         "ik",

@@ -39,6 +39,9 @@
 //!   talk; a host that keeps the firmware's timing rules never causes one.
 //! * **Busy servos.** A frame that reaches a servo still processing the previous one is lost;
 //!   the firmware decides and counts it (`lost_busy` in its counters).
+//! * **Broken data lines.** [`BusSim::set_connected`] cuts (or restores) one servo's data
+//!   line: a disconnected servo hears nothing and sends nothing, so it stops answering, while
+//!   its control loop and plant run on (fault injection for replay tests).
 
 use std::collections::{BTreeMap, VecDeque};
 
@@ -136,6 +139,8 @@ struct Slot {
     tx_free_us: u64,
     bytes_sent: u64,
     baud_mismatch_bytes: u64,
+    /// The servo's data line is connected (see [`BusSim::set_connected`]).
+    connected: bool,
 }
 
 /// Servos and their plants on one simulated bus. See the module docs.
@@ -217,6 +222,7 @@ impl BusSim {
                 tx_free_us: 0,
                 bytes_sent: 0,
                 baud_mismatch_bytes: 0,
+                connected: true,
             });
         }
         Ok(Self {
@@ -448,6 +454,9 @@ impl BusSim {
 
     fn deliver(&mut self, wb: WireByte) {
         for slot in &mut self.slots {
+            if !slot.connected {
+                continue;
+            }
             let fw = slot.unit.firmware_mut();
             if fw.baud().bits_per_second() != wb.baud {
                 slot.baud_mismatch_bytes += 1;
@@ -488,6 +497,10 @@ impl BusSim {
             }
         };
         slot.tx_poll_us = None;
+        if !slot.connected {
+            // The response was due when the line broke: it never reaches the wire.
+            return;
+        }
         // The frame goes out at the rate the UART runs at now (a baud change it carries
         // takes effect after it).
         let baud = fw.baud().bits_per_second();
@@ -512,6 +525,26 @@ impl BusSim {
     /// the echo of its own bytes and the servos' responses.
     pub fn pop_wire_byte(&mut self) -> Option<WireByte> {
         self.delivered.pop_front()
+    }
+
+    /// Connects or disconnects the data line of servo `index` (a broken wire or connector),
+    /// from the present on. A disconnected servo receives no byte and puts none on the wire
+    /// (a response it was about to send is lost); bytes it already put on the wire stay
+    /// there. Its control loop and plant keep running, holding the last target. Returns
+    /// false if there is no such servo.
+    pub fn set_connected(&mut self, index: usize, connected: bool) -> bool {
+        match self.slots.get_mut(index) {
+            Some(slot) => {
+                slot.connected = connected;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Whether the data line of servo `index` is connected (`None`: no such servo).
+    pub fn is_connected(&self, index: usize) -> Option<bool> {
+        self.slots.get(index).map(|s| s.connected)
     }
 
     /// Number of delivered bytes not yet popped.
@@ -728,6 +761,48 @@ mod tests {
             (reported - true_deg).abs() < 0.5,
             "{reported} vs {true_deg}"
         );
+    }
+
+    #[test]
+    fn a_disconnected_servo_stops_answering_and_answers_again_when_reconnected() {
+        let mut sim = BusSim::new(&small(3)).unwrap();
+        sim.advance(10_000);
+        assert!(sim.set_connected(1, false));
+        assert_eq!(sim.is_connected(1), Some(false));
+        assert!(!sim.set_connected(3, false));
+        let end = sim.feed_host_bytes(&read_pos(2), 10_000);
+        sim.advance(end + 2_000);
+        let wire = drain(&mut sim);
+        // The host hears its echo and nothing else; the servo never saw the frame.
+        assert!(wire.iter().all(|w| w.source == Source::Host));
+        assert_eq!(sim.report(1).unwrap().counters.frames_for_me, 0);
+        // Its neighbours still answer.
+        let end = sim.feed_host_bytes(&read_pos(3), end + 2_000);
+        sim.advance(end + 2_000);
+        assert!(drain(&mut sim).iter().any(|w| w.source == Source::Servo(2)));
+        // Reconnected, it answers again.
+        sim.set_connected(1, true);
+        let end = sim.feed_host_bytes(&read_pos(2), end + 2_000);
+        sim.advance(end + 2_000);
+        let resp: Vec<u8> = drain(&mut sim)
+            .iter()
+            .filter(|w| w.source == Source::Servo(1))
+            .map(|w| w.byte)
+            .collect();
+        assert_eq!(Response::parse_bytes(&resp).unwrap().id, 2);
+    }
+
+    #[test]
+    fn a_response_due_when_the_line_breaks_is_lost() {
+        let mut sim = BusSim::new(&small(2)).unwrap();
+        sim.advance(10_000);
+        let end = sim.feed_host_bytes(&read_pos(1), 10_000);
+        // The request has arrived; the response is due 200 µs later.
+        sim.advance(end + 50);
+        sim.set_connected(0, false);
+        sim.advance(end + 2_000);
+        assert!(drain(&mut sim).iter().all(|w| w.source == Source::Host));
+        assert_eq!(sim.report(0).unwrap().bytes_sent, 0);
     }
 
     #[test]

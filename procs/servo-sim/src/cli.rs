@@ -126,18 +126,7 @@ pub fn sim_config(args: &SimArgs) -> Result<(SimConfig, PathBuf, u32), String> {
         rt_config::Config::resolve(args.config.as_deref()).map_err(|e| e.to_string())?;
     tracing::debug!(%source, "configuration");
     let ss = &project.servo_sim;
-    let mut cfg = SimConfig {
-        servos: usize::from(ss.servo_count),
-        first_id: ss.first_id,
-        baud: project.bus.baud,
-        seed: ss.seed,
-        load: LoadTorque {
-            constant_nm: ss.load_torque_nm,
-            ..LoadTorque::default()
-        },
-        storage_dir: ss.storage_dir.clone(),
-        ..SimConfig::default()
-    };
+    let mut cfg = SimConfig::from_project(&project);
     if !ss.pace_bytes {
         tracing::warn!(
             "servo_sim.pace_bytes = false is ignored: the simulated line is always paced"

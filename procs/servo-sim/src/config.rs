@@ -143,6 +143,25 @@ fn invalid(prefix: &str, e: ParamError) -> ConfigError {
 }
 
 impl SimConfig {
+    /// The simulated bus the project configuration describes (`[servo_sim]`, and the baud
+    /// rate of `[bus]`); everything else keeps its default. `hexapod proc servo-sim` starts
+    /// from this, and so do the virtual-time replays.
+    pub fn from_project(project: &rt_config::Config) -> Self {
+        let ss = &project.servo_sim;
+        SimConfig {
+            servos: usize::from(ss.servo_count),
+            first_id: ss.first_id,
+            baud: project.bus.baud,
+            seed: ss.seed,
+            load: LoadTorque {
+                constant_nm: ss.load_torque_nm,
+                ..LoadTorque::default()
+            },
+            storage_dir: ss.storage_dir.clone(),
+            ..SimConfig::default()
+        }
+    }
+
     /// Parses a TOML document; `file` names it in errors.
     ///
     /// # Errors

@@ -1,0 +1,586 @@
+//! The controller's data path in virtual time: teleop log → gait → IK → bus scheduler →
+//! simulated servos, and the bus trace it produces.
+//!
+//! ```text
+//!  virtual µs ─────────────────────────────────────────────────────────────────────────►
+//!  log        c1        c2    c3                   (TeleopCommand, stamp = arrival time)
+//!  gait tick  |0        |T_s        |2T_s       |3T_s     command_for(latest, watchdog)
+//!  ik           └solve    └solve      └solve      └solve  solve_sample → JointTargets
+//!  bus cycle  [cycle 0 ────────][cycle 1 ──────────][cycle 2 ─────────]   back to back,
+//!             ^ latest targets  ^ latest targets   ^ ...                  each begins with
+//!                                                                          the latest sample
+//!  servos     BusSim: 30 × servo-fw + plant, echo and responses on the 1-wire line
+//! ```
+//!
+//! One virtual clock in µs from the start of the log drives everything; nothing reads a clock,
+//! starts a thread or a process, or touches shared memory. The stages are the processes'
+//! own pure cores:
+//!
+//! - **teleop**: each log command becomes the `TeleopCommand` the teleop process would
+//!   publish: its `gait` field sticks to the last gait a line asked for (the configured
+//!   default before), its stamp is the line's arrival time (`input_time_ns = t_us · 1000`,
+//!   so a command at t = 0 counts as "no input time" in the latency figures, as a zero stamp
+//!   does everywhere).
+//! - **gait** ticks at `k · T_s` from t = 0 (`gait.period_s`), like the gait process's drift-free
+//!   interval: it takes the latest command received at or before the tick, runs the teleop
+//!   watchdog ([`hexapod_gait::process::command_for`]: stale after
+//!   `safety.teleop_watchdog_ms`, then zero velocity with the pose held) and one
+//!   [`GaitPlanner::step`] of `T_s`.
+//! - **ik** solves each foot-targets sample at once ([`hexapod_ik::process::solve_sample`]),
+//!   starting from the same held standing pose as the IK process.
+//! - **bus**: the real [`Scheduler`] runs cycles back to back from t = 0, as the bus thread
+//!   does; each cycle begins with the latest joint-targets sample published at or before its
+//!   start (gait ticks at the same µs come first). Its frames go to the servo simulator's
+//!   [`BusSim`] through [`SimLine`], with the log's line faults at their times. Timeouts are
+//!   the configured hardware ones (`bus.response_timeout_us`): virtual time has none of the
+//!   pseudo-terminal's latency that `servo_sim.host_*_timeout_us` allow for.
+//!
+//! Processing takes no virtual time (a sample is published at its tick). The recording stops
+//! at the first cycle boundary at or after the end time; the trace holds every frame the
+//! scheduler sent and received (its wire tap), in the format of ARCHITECTURE.md section 8.
+//!
+//! # Determinism
+//!
+//! Every stage is deterministic and sans-IO, so the same log and configuration give the
+//! same trace, byte for byte. Floating point is IEEE and evaluated in program order; the only
+//! outside influence is the platform's `libm` (`sin`, `atan2`, ...), whose last-bit
+//! differences between C libraries would have to land on a rounding boundary of a servo
+//! count to change a byte.
+
+use hexapod_bus::rules::Rules;
+use hexapod_bus::schedule::{
+    Counters, CycleReport, ScheduleConfig, ScheduleError, Scheduler, TargetsIn, WireEvent,
+};
+use hexapod_bus::trace::{self, Dir, Record, Summary, Trace};
+use hexapod_bus::virtual_time::run_cycle_traced;
+use hexapod_gait::process::{command_for, foot_targets};
+use hexapod_gait::{default_feet, GaitCounters, GaitError, GaitParams, GaitPlanner, MotionCommand};
+use hexapod_ik::process::{solve_sample, standing_hold};
+use hexapod_ik::targets::IkCounters;
+use hexapod_ik::{Body, BodyError, JointAngles};
+use hexapod_servo_sim::bus::BusSim;
+use hexapod_servo_sim::config::{ConfigError as SimConfigError, SimConfig};
+use hexapod_teleop::protocol::CommandLine;
+use rt_config::{Config, EchoMode, JointConfig};
+use shm_types::{Gait, Stamp, TeleopCommand, LEGS};
+
+use crate::line::{faults_of, SimLine, UnknownServo};
+use crate::log::{Event, TeleopLog};
+
+/// Why a replay cannot run.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum ReplayError {
+    /// `gait.period_s` is not a usable whole number of microseconds.
+    Period(f64),
+    /// The gait planner refused the configured parameters.
+    Gait(GaitError),
+    /// The configured geometry is not a valid body.
+    Ik(BodyError),
+    /// The scheduler refused the configured servos.
+    Schedule(ScheduleError),
+    /// The servo simulator refused its configuration.
+    Sim(SimConfigError),
+    /// A line fault names a servo the simulator does not have.
+    UnknownServo(UnknownServo),
+}
+
+impl core::fmt::Display for ReplayError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ReplayError::Period(p) => write!(f, "gait.period_s = {p}: not a usable period"),
+            ReplayError::Gait(e) => write!(f, "gait planner: {e}"),
+            ReplayError::Ik(e) => write!(f, "geometry: {e}"),
+            ReplayError::Schedule(e) => write!(f, "bus scheduler: {e}"),
+            ReplayError::Sim(e) => write!(f, "servo simulator: {e}"),
+            ReplayError::UnknownServo(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for ReplayError {}
+
+/// What to record.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Options {
+    /// End of the recording, µs (default: the log's [`TeleopLog::duration_us`]).
+    pub end_us: Option<u64>,
+    /// Comment lines written after the trace header (without the `# `).
+    pub comments: Vec<String>,
+}
+
+/// Counts of a replay run, beside the scheduler's own [`Counters`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RunStats {
+    /// Teleop command lines delivered.
+    pub teleop_commands: u64,
+    /// Gait steps.
+    pub gait_steps: u64,
+    /// Gait steps whose teleop command was stale (or absent): the watchdog's zero velocity.
+    pub watchdog_steps: u64,
+    /// Foot-targets samples IK skipped as non-finite.
+    pub bad_foot_targets: u64,
+    /// Joint-targets samples published.
+    pub joint_samples: u64,
+    /// Bus cycles completed.
+    pub cycles: u64,
+    /// Largest input-to-wire latency of a cycle's target writes (input stamp to frame start), µs.
+    pub latency_max_us: u64,
+}
+
+/// A recorded replay: the trace and what produced it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    /// The bus trace; record line numbers are those of [`Recording::trace_text`].
+    pub trace: Trace,
+    /// Comment lines after the header (without the `# `).
+    pub comments: Vec<String>,
+    /// Virtual time the recording stopped at (end of the last cycle), µs.
+    pub end_us: u64,
+    /// Counts of the stages.
+    pub stats: RunStats,
+    /// The scheduler's counters at the end.
+    pub bus: Counters,
+    /// The gait planner's counters at the end.
+    pub gait: GaitCounters,
+    /// The IK's counters at the end.
+    pub ik: IkCounters,
+    /// Spacing rules the bus ran with.
+    pub rules: Rules,
+}
+
+impl Recording {
+    /// The trace file's text: header, comments, one frame a line, a `# cycle` mark before the
+    /// first frame of each bus cycle (what the bus process writes).
+    pub fn trace_text(&self) -> String {
+        let mut out = Vec::with_capacity(64 * (self.trace.records.len() + 4));
+        // Writing to a Vec cannot fail.
+        let _ = trace::write_header(&mut out, self.trace.baud);
+        for c in &self.comments {
+            out.extend_from_slice(format!("# {c}\n").as_bytes());
+        }
+        for r in &self.trace.records {
+            if r.cycle_start {
+                let _ = trace::write_cycle_mark(&mut out);
+            }
+            let _ = trace::write_frame(&mut out, r.t_us, r.dir, &r.bytes);
+        }
+        String::from_utf8(out).unwrap_or_default()
+    }
+
+    /// The trace checked against the rules the bus ran with (what `hexapod trace check`
+    /// reports for the written file).
+    pub fn check(&self) -> Summary {
+        trace::check(&self.trace, self.rules)
+    }
+
+    /// The host's frames (TX records).
+    pub fn host_frames(&self) -> impl Iterator<Item = &Record> + '_ {
+        self.trace.records.iter().filter(|r| r.dir == Dir::Tx)
+    }
+}
+
+/// The `TeleopCommand` the teleop process publishes for an accepted line (unstamped
+/// sequence handled by the caller): `gait` is the sticky gait of the session.
+fn teleop_command(c: &CommandLine, gait: Gait, seq: u64, t_ns: u64) -> TeleopCommand {
+    TeleopCommand {
+        stamp: Stamp {
+            seq,
+            input_time_ns: t_ns,
+            publish_time_ns: t_ns,
+        },
+        client_seq: c.seq,
+        vx: c.vx,
+        vy: c.vy,
+        yaw_rate: c.yaw_rate,
+        height: c.height,
+        yaw: c.yaw,
+        pitch: c.pitch,
+        roll: c.roll,
+        gait: gait.code(),
+        ..TeleopCommand::default()
+    }
+}
+
+/// The scheduler settings of a replay: the configured bus and safety settings, with the
+/// hardware timeouts.
+pub fn schedule_config(project: &Config) -> ScheduleConfig {
+    ScheduleConfig::from_config(&project.bus, &project.safety)
+}
+
+/// The simulated servos of a replay: the project's `[servo_sim]`, EEPROMs in memory (a
+/// replay starts from the same servos every time).
+pub fn sim_config(project: &Config) -> SimConfig {
+    SimConfig {
+        storage_dir: None,
+        ..SimConfig::from_project(project)
+    }
+}
+
+/// The joints in bus order (leg 1 joint 1 first).
+fn bus_joints(project: &Config) -> Vec<JointConfig> {
+    project
+        .robot
+        .legs
+        .iter()
+        .flat_map(|l| l.joints.iter().copied())
+        .collect()
+}
+
+/// The state of every stage.
+struct Pipeline<'a> {
+    log: &'a TeleopLog,
+    next_entry: usize,
+    // teleop
+    session_gait: Gait,
+    teleop_seq: u64,
+    last_command: Option<TeleopCommand>,
+    // gait
+    planner: GaitPlanner,
+    standing: MotionCommand,
+    dt_s: f64,
+    period_us: u64,
+    watchdog_ns: u64,
+    next_tick_us: u64,
+    gait_seq: u64,
+    // ik
+    body: Body,
+    hold: [JointAngles; LEGS],
+    ik_counters: IkCounters,
+    // the latest joint-targets sample
+    angles: Vec<f64>,
+    joints_seq: u64,
+    joints_input_ns: u64,
+    stats: RunStats,
+}
+
+impl Pipeline<'_> {
+    /// Runs teleop, gait and IK up to and including `now_us`: log entries first, then the
+    /// gait tick, at equal times.
+    fn catch_up(&mut self, now_us: u64) {
+        loop {
+            let entry = self.log.entries.get(self.next_entry);
+            let entry_due = entry.is_some_and(|e| e.t_us <= now_us && e.t_us <= self.next_tick_us);
+            if entry_due {
+                if let Some(e) = entry {
+                    self.deliver(e.t_us, &e.event);
+                }
+                self.next_entry += 1;
+            } else if self.next_tick_us <= now_us {
+                self.gait_tick(self.next_tick_us);
+                self.next_tick_us += self.period_us;
+            } else {
+                break;
+            }
+        }
+    }
+
+    fn deliver(&mut self, t_us: u64, event: &Event) {
+        // Line faults act in the simulated line at their own times; hello lines do nothing.
+        if let Event::Command(c) = event {
+            if let Some(g) = c.gait {
+                self.session_gait = g;
+            }
+            self.teleop_seq += 1;
+            self.last_command = Some(teleop_command(
+                c,
+                self.session_gait,
+                self.teleop_seq,
+                t_us * 1000,
+            ));
+            self.stats.teleop_commands += 1;
+        }
+    }
+
+    fn gait_tick(&mut self, t_us: u64) {
+        let now_ns = t_us * 1000;
+        let (cmd, stale) = command_for(
+            self.last_command.as_ref(),
+            now_ns,
+            self.watchdog_ns,
+            self.standing,
+        );
+        let out = self.planner.step(&cmd, self.dt_s);
+        self.stats.gait_steps += 1;
+        if stale {
+            self.stats.watchdog_steps += 1;
+        }
+        self.gait_seq += 1;
+        let input_ns = self.last_command.map_or(0, |c| c.stamp.input_time_ns);
+        let mut feet = foot_targets(&out);
+        feet.stamp = Stamp {
+            seq: self.gait_seq,
+            input_time_ns: input_ns,
+            publish_time_ns: now_ns,
+        };
+        if !feet.is_finite() {
+            self.stats.bad_foot_targets += 1;
+            return;
+        }
+        let joints = solve_sample(&self.body, &feet, &mut self.hold, &mut self.ik_counters);
+        for (dst, src) in self.angles.iter_mut().zip(joints.angles.iter().flatten()) {
+            *dst = *src;
+        }
+        self.joints_seq += 1;
+        self.joints_input_ns = input_ns;
+        self.stats.joint_samples += 1;
+    }
+}
+
+/// Replays `log` through gait, IK, the bus scheduler and the simulated servos of `project`
+/// in virtual time and returns the bus trace.
+///
+/// # Errors
+/// [`ReplayError`] when the configuration cannot be run or a fault names an unknown servo.
+pub fn record(
+    log: &TeleopLog,
+    project: &Config,
+    options: &Options,
+) -> Result<Recording, ReplayError> {
+    let period_s = project.gait.period_s;
+    let period_us = (period_s * 1e6).round();
+    if !(1.0..1e9).contains(&period_us) {
+        return Err(ReplayError::Period(period_s));
+    }
+    let planner = GaitPlanner::new(
+        GaitParams::from_config(&project.gait),
+        default_feet(&project.robot),
+    )
+    .map_err(ReplayError::Gait)?;
+    let mut standing = MotionCommand::stand(project.robot.standing_height_m);
+    standing.gait = project.gait.default_gait.into();
+    let body = Body::from_config(&project.robot).map_err(ReplayError::Ik)?;
+    let hold = standing_hold(&body, &project.robot);
+
+    let sc = schedule_config(project);
+    let joints = bus_joints(project);
+    let mut sched = Scheduler::new(sc, &joints).map_err(ReplayError::Schedule)?;
+    sched.set_wire_tap(true);
+    let sim = BusSim::new(&sim_config(project)).map_err(ReplayError::Sim)?;
+    let mut line = SimLine::with_faults(sim, sc.echo == EchoMode::Echo, &faults_of(log))
+        .map_err(ReplayError::UnknownServo)?;
+
+    let mut p = Pipeline {
+        log,
+        next_entry: 0,
+        session_gait: Gait::from_name(project.gait.default_gait.as_str()).unwrap_or(Gait::Tripod),
+        teleop_seq: 0,
+        last_command: None,
+        planner,
+        standing,
+        dt_s: period_s,
+        period_us: period_us as u64,
+        watchdog_ns: u64::from(project.safety.teleop_watchdog_ms) * 1_000_000,
+        next_tick_us: 0,
+        gait_seq: 0,
+        body,
+        hold,
+        ik_counters: IkCounters::default(),
+        angles: vec![0.0; sched.servo_count()],
+        joints_seq: 0,
+        joints_input_ns: 0,
+        stats: RunStats::default(),
+    };
+
+    let end_us = options.end_us.unwrap_or_else(|| log.duration_us());
+    // Line numbers of the written file: header, comments, then frames and cycle marks.
+    let mut next_line = 2 + options.comments.len();
+    let mut records: Vec<Record> = Vec::new();
+    let mut now = 0u64;
+    while now < end_us {
+        p.catch_up(now);
+        let targets = (p.joints_seq > 0).then_some(TargetsIn {
+            seq: p.joints_seq,
+            input_time_ns: p.joints_input_ns,
+            angles_rad: &p.angles,
+        });
+        let report: CycleReport = run_cycle_traced(
+            &mut sched,
+            &mut line,
+            &mut now,
+            targets,
+            |ev: &WireEvent| {
+                if ev.cycle_start {
+                    next_line += 1;
+                }
+                records.push(Record {
+                    line: next_line,
+                    t_us: ev.t_us,
+                    dir: if ev.tx { Dir::Tx } else { Dir::Rx },
+                    bytes: ev.frame().to_vec(),
+                    cycle_start: ev.cycle_start,
+                });
+                next_line += 1;
+            },
+        )
+        .map_err(ReplayError::Schedule)?;
+        p.stats.cycles += 1;
+        p.stats.latency_max_us = p.stats.latency_max_us.max(report.latency_max_ns / 1000);
+    }
+    Ok(Recording {
+        trace: Trace {
+            baud: sc.baud,
+            records,
+        },
+        comments: options.comments.clone(),
+        end_us: now,
+        stats: p.stats,
+        bus: *sched.counters(),
+        gait: *p.planner.counters(),
+        ik: p.ik_counters,
+        rules: sc.rules,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::firmware::{recorded_servo_frames, servo_frames};
+    use crate::line::faults_of;
+    use hexapod_teleop::protocol::Limits;
+
+    fn cmd(seq: u64, vx: f64) -> String {
+        format!(
+            "{{\"v\":1,\"seq\":{seq},\"vx\":{vx},\"vy\":0.0,\"yaw_rate\":0.0,\"height\":0.07,\
+             \"yaw\":0.0,\"pitch\":0.0,\"roll\":0.0}}"
+        )
+    }
+
+    /// Walks from 20 ms, one command every 50 ms until `until_us`, with `extra` entries
+    /// (time, payload) merged in time order.
+    fn walk_log(until_us: u64, extra: &[(u64, &str)]) -> TeleopLog {
+        let mut entries: Vec<(u64, String)> =
+            extra.iter().map(|&(t, p)| (t, p.to_owned())).collect();
+        let mut t = 20_000;
+        let mut seq = 1;
+        while t < until_us {
+            entries.push((t, cmd(seq, 0.05)));
+            seq += 1;
+            t += 50_000;
+        }
+        entries.sort_by_key(|e| e.0);
+        let mut text = String::from("# hexapod-teleop-log v1\n");
+        for (t, p) in entries {
+            text.push_str(&format!("{t} {p}\n"));
+        }
+        let cfg = Config::default();
+        crate::log::parse(&text, &Limits::from_config(&cfg)).unwrap()
+    }
+
+    #[test]
+    fn the_same_log_gives_the_same_trace_byte_for_byte() {
+        let log = walk_log(300_000, &[(300_000, "!end")]);
+        let cfg = Config::default();
+        let a = record(&log, &cfg, &Options::default()).unwrap();
+        let b = record(&log, &cfg, &Options::default()).unwrap();
+        assert_eq!(a.trace_text(), b.trace_text());
+        assert!(a.end_us >= 300_000);
+        // Around 10.2 ms a cycle with the default two reads.
+        assert!((28..=31).contains(&a.stats.cycles), "{:?}", a.stats);
+        let s = a.check();
+        assert!(s.passed(), "{s}");
+        assert!(s.line_faults.is_empty(), "{s}");
+        assert_eq!(
+            a.bus.collisions + a.bus.timeouts + a.bus.crc_errors,
+            0,
+            "{:?}",
+            a.bus
+        );
+        assert_eq!(a.stats.teleop_commands, 6);
+        // Gait ran every 10 ms up to the start of the last cycle, and IK after each step.
+        assert!((29..=31).contains(&a.stats.gait_steps), "{:?}", a.stats);
+        assert_eq!(a.stats.joint_samples, a.stats.gait_steps);
+        // Only the gait steps before the first command (at 0 and 10 ms) run under the
+        // watchdog.
+        assert_eq!(a.stats.watchdog_steps, 2);
+    }
+
+    #[test]
+    fn the_written_trace_parses_back_to_the_recording() {
+        let log = walk_log(100_000, &[]);
+        let rec = record(
+            &log,
+            &Config::default(),
+            &Options {
+                end_us: Some(60_000),
+                comments: vec!["a comment".into(), "another".into()],
+            },
+        )
+        .unwrap();
+        let text = rec.trace_text();
+        assert!(text
+            .starts_with("# hexapod-bus-trace v1 baud=1000000\n# a comment\n# another\n# cycle\n"));
+        let parsed = hexapod_bus::trace::parse(&text).unwrap();
+        assert_eq!(parsed, rec.trace);
+    }
+
+    #[test]
+    fn the_bus_walks_through_its_safety_states_into_target_writes() {
+        let log = walk_log(200_000, &[]);
+        let rec = record(&log, &Config::default(), &Options::default()).unwrap();
+        let s = rec.check();
+        // The first gait tick is at t = 0, so cycle 0 already carries targets (enabling:
+        // targets, motors still off); cycle 1 writes them again and switches every motor on
+        // once; from then on every cycle writes every target.
+        let writes_of = |reg: u8| {
+            rec.host_frames()
+                .filter(|r| r.bytes[5] == 1 && r.bytes[7] == reg)
+                .count()
+        };
+        assert_eq!(writes_of(5), 30, "one motor-enable write per servo");
+        assert!(writes_of(4) >= 30 * (s.cycles - 1));
+        assert!(s.every_servo_every_cycle(), "{s}");
+    }
+
+    #[test]
+    fn a_disconnected_servo_stops_answering_and_the_firmware_replay_agrees() {
+        let log = walk_log(
+            400_000,
+            &[
+                (50_000, "!disconnect 7"),
+                (300_000, "!reconnect 7"),
+                (400_000, "!end"),
+            ],
+        );
+        let cfg = Config::default();
+        let rec = record(&log, &cfg, &Options::default()).unwrap();
+        let s = rec.check();
+        assert!(s.passed(), "{s}");
+        assert!(rec.bus.timeouts >= 1, "{:?}", rec.bus);
+        assert!(s.totals.reads > s.totals.answered_reads, "{s}");
+        // No answer from servo 7 while disconnected, answers before and after.
+        let from_7: Vec<u64> = rec
+            .trace
+            .records
+            .iter()
+            .filter(|r| r.dir == Dir::Rx && r.bytes[4] == 7)
+            .map(|r| r.t_us)
+            .collect();
+        assert!(
+            from_7.iter().all(|&t| !(50_000..300_000).contains(&t)),
+            "{from_7:?}"
+        );
+        assert!(from_7.iter().any(|&t| t >= 300_000), "{from_7:?}");
+        // Replaying the host frames against fresh servos with the same fault gives the same
+        // responses, and without the fault it does not.
+        let frames = servo_frames(&rec.trace, &sim_config(&cfg), &faults_of(&log)).unwrap();
+        assert_eq!(frames, recorded_servo_frames(&rec.trace));
+        let healthy = servo_frames(&rec.trace, &sim_config(&cfg), &[]).unwrap();
+        assert!(healthy.len() > frames.len());
+    }
+
+    #[test]
+    fn an_unknown_servo_in_a_fault_is_an_error() {
+        let log = walk_log(100_000, &[(60_000, "!disconnect 99")]);
+        let e = record(&log, &Config::default(), &Options::default()).unwrap_err();
+        assert!(matches!(e, ReplayError::UnknownServo(_)), "{e}");
+    }
+
+    #[test]
+    fn an_unusable_period_is_an_error() {
+        let mut cfg = Config::default();
+        cfg.gait.period_s = 0.0;
+        let e = record(&TeleopLog::default(), &cfg, &Options::default()).unwrap_err();
+        assert_eq!(e, ReplayError::Period(0.0));
+    }
+}

@@ -15,55 +15,17 @@
 //!
 //! Each table gives median, p99, p99.9 and max.
 
-use std::collections::VecDeque;
 use std::time::Instant;
 
 use hexapod_bus::rules::Rules;
 use hexapod_bus::schedule::{Action, ScheduleConfig, Scheduler, TargetsIn, WireEvent};
 use hexapod_bus::shell::{monotonic_us, sleep_until_abs, Clock, MonotonicClock};
 use hexapod_bus::trace::{self, Dir, Record, Trace};
-use hexapod_bus::virtual_time::{run_cycle, IdealServos, VirtualLine};
+use hexapod_bus::virtual_time::{run_cycle, run_cycle_traced, IdealServos, VirtualLine};
+use hexapod_replay::line::SimLine;
 use hexapod_servo_sim::bus::BusSim;
 use hexapod_servo_sim::config::SimConfig;
 use rt_config::EchoMode;
-
-/// `BusSim` as a [`VirtualLine`].
-struct SimLine {
-    sim: BusSim,
-    rx: VecDeque<(u64, u8)>,
-}
-
-impl VirtualLine for SimLine {
-    fn send(&mut self, bytes: &[u8], t_us: u64) {
-        self.sim.advance(t_us);
-        self.sim.feed_host_bytes(bytes, t_us);
-    }
-    fn next_rx_us(&self) -> Option<u64> {
-        if let Some(&(t, _)) = self.rx.front() {
-            return Some(t);
-        }
-        let t = self.sim.next_output_us();
-        (t != u64::MAX).then_some(t)
-    }
-    fn advance(&mut self, t_us: u64, out: &mut [u8]) -> usize {
-        self.sim.advance(t_us);
-        while let Some(b) = self.sim.pop_wire_byte() {
-            self.rx.push_back((b.end_us, b.byte));
-        }
-        let mut n = 0;
-        while n < out.len() {
-            match self.rx.front() {
-                Some(&(t, b)) if t <= t_us => {
-                    out[n] = b;
-                    n += 1;
-                    self.rx.pop_front();
-                }
-                _ => break,
-            }
-        }
-        n
-    }
-}
 
 fn pct(v: &mut [u64], p: f64) -> u64 {
     v.sort_unstable();
@@ -110,10 +72,7 @@ fn cycle_bench(reads: u8, cycles: usize) {
     s.set_wire_tap(true);
     let mut sim = BusSim::new(&SimConfig::default()).unwrap();
     sim.advance(100_000); // power-up
-    let mut line = SimLine {
-        sim,
-        rx: VecDeque::new(),
-    };
+    let mut line = SimLine::new(sim, true);
     let mut now = 100_000u64;
     let mut angles = vec![0.0f64; 30];
     let mut periods = Vec::new();
@@ -127,9 +86,10 @@ fn cycle_bench(reads: u8, cycles: usize) {
             input_time_ns: 0,
             angles_rad: &angles,
         };
-        let r = run_cycle_tapped(&mut s, &mut line, &mut now, t, &mut events);
+        let r =
+            run_cycle_traced(&mut s, &mut line, &mut now, Some(t), |e| events.push(*e)).unwrap();
         if c >= 3 {
-            periods.push(r);
+            periods.push(r.period_us);
         }
     }
     let records: Vec<Record> = events
@@ -151,7 +111,7 @@ fn cycle_bench(reads: u8, cycles: usize) {
         Rules::THESIS,
     );
     let lost_busy: u64 = line
-        .sim
+        .sim()
         .reports()
         .iter()
         .map(|r| r.counters.lost_busy)
@@ -175,44 +135,6 @@ fn cycle_bench(reads: u8, cycles: usize) {
         summary.violations.len(),
         lost_busy
     );
-}
-
-/// [`run_cycle`] with the wire tap drained after every step; returns the cycle period.
-fn run_cycle_tapped(
-    s: &mut Scheduler,
-    line: &mut SimLine,
-    now: &mut u64,
-    t: TargetsIn<'_>,
-    out: &mut Vec<WireEvent>,
-) -> u64 {
-    s.begin_cycle(*now, Some(t)).unwrap();
-    let mut buf = [0u8; 1];
-    loop {
-        let a = s.poll(*now);
-        let done = match a {
-            Action::Transmit(tx) => {
-                line.send(tx.bytes, *now);
-                None
-            }
-            Action::WaitUntil(t) | Action::WaitRx { deadline: t } => {
-                let at = line.next_rx_us().filter(|&r| r <= t).unwrap_or(t);
-                *now = (*now).max(at);
-                let n = line.advance(*now, &mut buf);
-                if n > 0 {
-                    s.on_rx_bytes(&buf[..n], *now);
-                }
-                None
-            }
-            Action::CycleDone(r) => Some(r.period_us),
-            Action::Idle => panic!("no cycle"),
-        };
-        while let Some(e) = s.pop_wire_event() {
-            out.push(e);
-        }
-        if let Some(p) = done {
-            return p;
-        }
-    }
 }
 
 fn cpu_bench(cycles: usize) {

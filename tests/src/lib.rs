@@ -1,1 +1,343 @@
-//! Workspace integration tests; see `tests/` beside this crate's `src/`.
+//! Workspace integration tests: the whole process set launched as real processes, and the
+//! recorded bus traces replayed. The tests live in `tests/` beside this crate's `src/`; this
+//! library holds what they share:
+//!
+//! - [`System`]: `hexapod run` of the binary built in this package (`hexapod-under-test`,
+//!   the same program as `procs/hexapod`; a test passes its path,
+//!   `env!("CARGO_BIN_EXE_hexapod-under-test")`, which Cargo sets for integration tests
+//!   only) on a unique iceoryx2 instance, a unique teleop port
+//!   and a private runtime directory, so tests run in parallel; it is stopped (SIGTERM, then
+//!   SIGKILL by PID) and its files removed when dropped, whatever the test's outcome.
+//! - [`status`]: `hexapod status --json` of a running instance.
+//! - [`BusLog`]: a recorded bus trace decoded into per-servo target writes and position
+//!   reads, for assertions about what the servos were told and what they did.
+
+use std::io;
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use hexapod_bus::trace::{self, Dir, Trace};
+use servo_fw::protocol::{Operation, Request, Response};
+use servo_fw::registers::Register;
+
+/// A name no other test (in this or another test process) uses: `<tag>-<pid>-<n>`.
+pub fn unique_name(tag: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "{tag}-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// A TCP port that was free a moment ago (bound to port 0 and released).
+///
+/// # Panics
+/// If no loopback socket can be bound at all.
+pub fn free_port() -> u16 {
+    let l = TcpListener::bind("127.0.0.1:0").expect("bind a loopback port");
+    l.local_addr().expect("local address").port()
+}
+
+/// A running `hexapod run`.
+#[derive(Debug)]
+pub struct System {
+    child: Option<Child>,
+    exe: PathBuf,
+    /// The iceoryx2 instance (also the supervisor's control-socket name).
+    pub instance: String,
+    /// The teleop TCP port.
+    pub port: u16,
+    /// The bus trace file.
+    pub trace: PathBuf,
+    /// The private directory holding the configuration, the trace and the runtime files.
+    pub dir: tempfile::TempDir,
+    /// The supervisor's stderr (its log and status lines).
+    pub log: PathBuf,
+}
+
+impl System {
+    /// Starts `<exe> run --instance <unique> --trace <dir>/bus.trace` with a configuration
+    /// that sets a free teleop port, plus `extra` arguments (e.g. `--demo square`,
+    /// `--duration 6`).
+    ///
+    /// # Panics
+    /// If the files cannot be written or the program cannot be started.
+    pub fn start(exe: &str, tag: &str, extra: &[&str]) -> System {
+        let dir = tempfile::tempdir().expect("temporary directory");
+        let port = free_port();
+        let config = dir.path().join("hexapod.toml");
+        std::fs::write(&config, format!("[teleop]\nport = {port}\n")).expect("config");
+        let instance = unique_name(tag);
+        let trace = dir.path().join("bus.trace");
+        let log = dir.path().join("supervisor.log");
+        let runtime = dir.path().join("run");
+        std::fs::create_dir(&runtime).expect("runtime dir");
+        let child = Command::new(exe)
+            .arg("run")
+            .args(["--instance", &instance])
+            .arg("--config")
+            .arg(&config)
+            .arg("--trace")
+            .arg(&trace)
+            .args(extra)
+            .env("XDG_RUNTIME_DIR", &runtime)
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&log).expect("log file"))
+            .spawn()
+            .expect("start hexapod run");
+        System {
+            child: Some(child),
+            exe: PathBuf::from(exe),
+            instance,
+            port,
+            trace,
+            dir,
+            log,
+        }
+    }
+
+    /// The supervisor's PID.
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map_or(0, Child::id)
+    }
+
+    /// Runs another `hexapod` subcommand against this instance (same runtime directory).
+    ///
+    /// # Panics
+    /// If the program cannot be started.
+    pub fn command(&self, args: &[&str]) -> std::process::Output {
+        Command::new(&self.exe)
+            .args(args)
+            .env("XDG_RUNTIME_DIR", self.dir.path().join("run"))
+            .stdin(Stdio::null())
+            .output()
+            .expect("run hexapod")
+    }
+
+    /// `hexapod status --json` of this instance, once every process is up (`ready`, or
+    /// `running`: ready for longer than the supervisor's stable period), waiting at most
+    /// `limit`.
+    pub fn wait_all_ready(&self, limit: Duration) -> Option<serde_json::Value> {
+        let end = Instant::now() + limit;
+        while Instant::now() < end {
+            if let Some(s) = status(self) {
+                let procs = s["processes"].as_array().cloned().unwrap_or_default();
+                if !procs.is_empty() && procs.iter().all(is_up) {
+                    return Some(s);
+                }
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        None
+    }
+
+    /// Waits for the supervisor to exit by itself (e.g. after `--duration`), at most `limit`.
+    pub fn wait_exit(&mut self, limit: Duration) -> Option<ExitStatus> {
+        let end = Instant::now() + limit;
+        let child = self.child.as_mut()?;
+        while Instant::now() < end {
+            match child.try_wait() {
+                Ok(Some(st)) => {
+                    self.child = None;
+                    return Some(st);
+                }
+                Ok(None) => std::thread::sleep(Duration::from_millis(50)),
+                Err(_) => return None,
+            }
+        }
+        None
+    }
+
+    /// The supervisor's log so far.
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for System {
+    fn drop(&mut self) {
+        let Some(mut child) = self.child.take() else {
+            return;
+        };
+        if let Ok(None) = child.try_wait() {
+            // SIGTERM: the supervisor stops its processes in reverse order; SIGKILL after a
+            // grace period (its children then die with it or are reaped by the next test's
+            // dead-node clean-up).
+            let _ = Command::new("kill")
+                .args(["-TERM", &child.id().to_string()])
+                .status();
+            let end = Instant::now() + Duration::from_secs(10);
+            while Instant::now() < end {
+                if let Ok(Some(_)) = child.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// `hexapod status --instance <i> --json`, parsed; `None` while the supervisor does not answer.
+pub fn status(sys: &System) -> Option<serde_json::Value> {
+    let out = sys.command(&["status", "--instance", &sys.instance, "--json"]);
+    if !out.status.success() {
+        return None;
+    }
+    serde_json::from_slice(&out.stdout).ok()
+}
+
+/// Whether a process entry of a status is up and serving.
+pub fn is_up(p: &serde_json::Value) -> bool {
+    p["state"] == "ready" || p["state"] == "running"
+}
+
+/// The entry of process `name` in a status.
+pub fn process<'a>(status: &'a serde_json::Value, name: &str) -> Option<&'a serde_json::Value> {
+    status["processes"]
+        .as_array()?
+        .iter()
+        .find(|p| p["name"] == name)
+}
+
+/// Whether a process with this PID exists (and is not a zombie).
+pub fn pid_alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        // The state is the field after the parenthesised command name.
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .is_some_and(|state| state != "Z" && state != "X"),
+        Err(_) => false,
+    }
+}
+
+/// One target write or position read of a trace.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Sample {
+    /// Frame start, µs from the trace start.
+    pub t_us: u64,
+    /// Servo ID.
+    pub servo: u8,
+    /// Target or present position, counts.
+    pub counts: u16,
+}
+
+/// A bus trace decoded for assertions.
+#[derive(Debug, Clone)]
+pub struct BusLog {
+    /// The parsed trace.
+    pub trace: Trace,
+    /// Every target-position write, in trace order.
+    pub targets: Vec<Sample>,
+    /// Every answered present-position read, in trace order (time of the answer).
+    pub positions: Vec<Sample>,
+}
+
+impl BusLog {
+    /// Reads and decodes a trace file.
+    ///
+    /// # Errors
+    /// The file cannot be read or is not a trace.
+    pub fn read(path: &Path) -> io::Result<BusLog> {
+        let text = std::fs::read_to_string(path)?;
+        let trace = trace::parse(&text)
+            .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e.to_string()))?;
+        let mut targets = Vec::new();
+        let mut positions = Vec::new();
+        let mut pending_read: Option<(u8, u8)> = None;
+        for r in &trace.records {
+            match r.dir {
+                Dir::Tx => {
+                    pending_read = None;
+                    let Ok(req) = Request::parse_bytes(&r.bytes) else {
+                        continue;
+                    };
+                    match req.op {
+                        Operation::Write(p) if req.register == Register::TargetPosition as u8 => {
+                            if let [lo, hi] = p.as_slice() {
+                                targets.push(Sample {
+                                    t_us: r.t_us,
+                                    servo: req.id,
+                                    counts: u16::from_le_bytes([*lo, *hi]),
+                                });
+                            }
+                        }
+                        Operation::Read { .. } => pending_read = Some((req.id, req.register)),
+                        Operation::Write(_) => {}
+                    }
+                }
+                Dir::Rx => {
+                    let Some((id, reg)) = pending_read.take() else {
+                        continue;
+                    };
+                    let Ok(resp) = Response::parse_bytes(&r.bytes) else {
+                        continue;
+                    };
+                    if resp.id == id && reg == Register::PresentPosition as u8 {
+                        if let [lo, hi] = resp.data.as_slice() {
+                            positions.push(Sample {
+                                t_us: r.t_us,
+                                servo: id,
+                                counts: u16::from_le_bytes([*lo, *hi]),
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        Ok(BusLog {
+            trace,
+            targets,
+            positions,
+        })
+    }
+
+    /// The check of `hexapod trace check` with the thesis rules.
+    pub fn check(&self) -> trace::Summary {
+        trace::check(&self.trace, hexapod_bus::rules::Rules::THESIS)
+    }
+
+    /// Target writes to one servo, in order.
+    pub fn targets_of(&self, servo: u8) -> impl Iterator<Item = &Sample> {
+        self.targets.iter().filter(move |s| s.servo == servo)
+    }
+
+    /// The longest time between two consecutive host frames, µs: how long the bus stopped.
+    pub fn longest_tx_gap_us(&self) -> u64 {
+        let tx: Vec<u64> = self
+            .trace
+            .records
+            .iter()
+            .filter(|r| r.dir == Dir::Tx)
+            .map(|r| r.t_us)
+            .collect();
+        tx.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0)
+    }
+}
+
+/// The iceoryx2 services of `instance` (names `hexapod/<instance>/...`) that exist now.
+/// After a clean stop the list is empty: no stale shared memory.
+pub fn instance_services(instance: &str) -> Vec<String> {
+    use iceoryx2::prelude::*;
+    let prefix = format!("hexapod/{instance}/");
+    let mut found = Vec::new();
+    let listed = ipc::Service::list(iceoryx2::config::Config::global_config(), |s| {
+        let name = s.static_details.name().as_str().to_owned();
+        if name.starts_with(&prefix) {
+            found.push(name);
+        }
+        CallbackProgression::Continue
+    });
+    if let Err(e) = listed {
+        found.push(format!("(cannot list services: {e:?})"));
+    }
+    found
+}

@@ -1,0 +1,113 @@
+//! `hexapod`: the one user-facing binary. Every process of the controller is a subcommand;
+//! this crate only parses arguments, installs the tracing subscriber and dispatches.
+//!
+//! The command line lives in this library, and `src/main.rs` only calls [`main`], so that
+//! another package can build the very same program as its own binary: the workspace tests
+//! (`tests/`, binary `hexapod-under-test`) and benches launch the real process set that way,
+//! through Cargo's `CARGO_BIN_EXE_<name>`, without a nested `cargo build`.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Real-time multi-process hexapod controller.
+#[derive(Debug, Parser)]
+#[command(name = "hexapod", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the whole process set under the supervisor (the default without a subcommand).
+    Run(hexapod_supervisor::RunArgs),
+    /// Show the processes of a running supervisor: PID, state, restarts, rates.
+    Status(hexapod_supervisor::StatusArgs),
+    /// Replace one process of a running supervisor, make before break (e.g. `swap teleop`).
+    Swap(hexapod_supervisor::SwapArgs),
+    /// Stop a running supervisor and its processes in reverse start order.
+    Stop(hexapod_supervisor::StopArgs),
+    /// Show or check the configuration.
+    #[command(subcommand)]
+    Config(rt_config::cli::ConfigCommand),
+    /// Simulate and plot the gait planner offline.
+    #[command(subcommand)]
+    Gait(hexapod_gait::cli::GaitCommand),
+    /// Leg kinematics from the command line: inverse (foot target -> joint angles and servo
+    /// counts) and forward (joint angles -> foot point), in the body frame S0.
+    #[command(subcommand)]
+    Kin(hexapod_ik::cli::KinCommand),
+    /// Run one process of the controller.
+    #[command(subcommand)]
+    Proc(ProcCommand),
+    /// The PC remote: drive the robot from a terminal (mouse and keys) or from a script.
+    Remote(hexapod_teleop::remote::RemoteArgs),
+    /// Offline tools for one servo: step response, calibration spline.
+    #[command(subcommand)]
+    Servo(hexapod_servo_sim::cli::ServoCommand),
+    /// Bus trace tools: check a recorded trace against the CRCs and timing rules.
+    #[command(subcommand)]
+    Trace(hexapod_bus::cli::TraceCommand),
+}
+
+/// The processes of the controller, each run as its own OS process by the supervisor.
+#[derive(Debug, Subcommand)]
+enum ProcCommand {
+    /// Simulated servos (servo-fw + plant model) behind a pseudo-terminal.
+    ServoSim(hexapod_servo_sim::cli::SimArgs),
+    /// The UART bus scheduler: joint targets -> servo frames, feedback and statistics.
+    Bus(hexapod_bus::cli::BusArgs),
+    /// Gait planner: teleop commands -> foot targets, at a fixed period.
+    Gait(hexapod_gait::process::GaitArgs),
+    /// Inverse kinematics: foot targets -> joint targets, on every new sample.
+    Ik(hexapod_ik::process::IkArgs),
+    /// Network input: the teleop TCP server (and the demo path source).
+    Teleop(hexapod_teleop::process::TeleopArgs),
+}
+
+/// The `hexapod` program: parses the command line and runs the subcommand.
+pub fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match cli.command {
+        None => hexapod_supervisor::run(hexapod_supervisor::RunArgs::default()),
+        Some(Command::Run(args)) => hexapod_supervisor::run(args),
+        Some(Command::Status(args)) => hexapod_supervisor::status(args),
+        Some(Command::Swap(args)) => hexapod_supervisor::swap(args),
+        Some(Command::Stop(args)) => hexapod_supervisor::stop(args),
+        Some(Command::Config(cmd)) => rt_config::cli::run(cmd),
+        Some(Command::Gait(cmd)) => hexapod_gait::cli::run(cmd),
+        Some(Command::Kin(cmd)) => hexapod_ik::cli::run(cmd),
+        Some(Command::Proc(ProcCommand::ServoSim(args))) => {
+            hexapod_servo_sim::cli::run_servo_sim(args)
+        }
+        Some(Command::Servo(cmd)) => hexapod_servo_sim::cli::run_servo(cmd),
+        Some(Command::Proc(ProcCommand::Bus(args))) => args.run(),
+        Some(Command::Trace(cmd)) => cmd.run(),
+        Some(Command::Proc(ProcCommand::Teleop(args))) => hexapod_teleop::cli::run_teleop(args),
+        Some(Command::Proc(ProcCommand::Gait(args))) => {
+            report("gait", hexapod_gait::process::run(args))
+        }
+        Some(Command::Proc(ProcCommand::Ik(args))) => report("ik", hexapod_ik::process::run(args)),
+        Some(Command::Remote(args)) => hexapod_teleop::cli::run_remote(args),
+    }
+}
+
+/// Exit status of a process subcommand: failure with the error on stderr.
+fn report<E: std::fmt::Display>(name: &str, result: Result<(), E>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!(process = name, error = %e, "process failed");
+            eprintln!("hexapod proc {name}: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

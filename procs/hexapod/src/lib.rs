@@ -76,6 +76,13 @@ pub fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
+    if matches!(cli.command, Some(Command::Proc(_))) {
+        // A process of the set ends with its supervisor, even one killed with SIGKILL: the
+        // kernel sends it SIGTERM, and it stops through its normal path.
+        if let Err(e) = hexapod_supervisor::child::die_with_supervisor() {
+            tracing::warn!(error = %e, "cannot arm the parent-death signal");
+        }
+    }
     match cli.command {
         None => hexapod_supervisor::run(hexapod_supervisor::RunArgs::default()),
         Some(Command::Run(args)) => hexapod_supervisor::run(args),

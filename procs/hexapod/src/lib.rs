@@ -46,9 +46,10 @@ enum Command {
     /// Offline tools for one servo: step response, calibration spline.
     #[command(subcommand)]
     Servo(hexapod_servo_sim::cli::ServoCommand),
-    /// Bus trace tools: check a recorded trace against the CRCs and timing rules.
+    /// Bus trace tools: check a recorded trace against the CRCs and timing rules; record one
+    /// from a teleop input log in virtual time.
     #[command(subcommand)]
-    Trace(hexapod_bus::cli::TraceCommand),
+    Trace(hexapod_replay::cli::TraceCommand),
 }
 
 /// The processes of the controller, each run as its own OS process by the supervisor.

@@ -1,9 +1,12 @@
 //! `hexapod trace ...`: the bus crate's `trace check` and this crate's `trace record`.
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Args, Subcommand};
+
+use hexapod_bus::trace::Summary;
 
 use crate::pipeline::{self, Options, Recording};
 
@@ -47,16 +50,8 @@ impl TraceCommand {
             TraceCommand::Record(a) => match record_file(&a) {
                 Ok(rec) => {
                     let summary = rec.check();
-                    println!(
-                        "{}: {} s of virtual time, {} bus cycles, {} teleop commands, {} gait steps ({} under the watchdog)",
-                        a.out.display(),
-                        rec.end_us as f64 / 1e6,
-                        rec.stats.cycles,
-                        rec.stats.teleop_commands,
-                        rec.stats.gait_steps,
-                        rec.stats.watchdog_steps
-                    );
-                    println!("{summary}");
+                    // A closed stdout (`| head`) is not an error of the recording.
+                    let _ = print_report(&mut std::io::stdout().lock(), &a.out, &rec, &summary);
                     if summary.passed() {
                         ExitCode::SUCCESS
                     } else {
@@ -70,6 +65,35 @@ impl TraceCommand {
             },
         }
     }
+}
+
+fn print_report(
+    w: &mut impl Write,
+    out: &Path,
+    rec: &Recording,
+    summary: &Summary,
+) -> std::io::Result<()> {
+    let st = &rec.stats;
+    writeln!(
+        w,
+        "{}: {} s of virtual time, {} bus cycles, {} teleop commands, {} gait steps ({} under the watchdog)",
+        out.display(),
+        rec.end_us as f64 / 1e6,
+        st.cycles,
+        st.teleop_commands,
+        st.gait_steps,
+        st.watchdog_steps
+    )?;
+    if let Some(mean) = st.latency_mean_us() {
+        writeln!(
+            w,
+            "input to wire (teleop line to its first target frame): mean {:.1} ms, max {:.1} ms over {} inputs",
+            mean / 1e3,
+            st.latency_max_us as f64 / 1e3,
+            st.inputs_on_wire
+        )?;
+    }
+    writeln!(w, "{summary}")
 }
 
 fn file_name(p: &Path) -> String {

@@ -46,7 +46,7 @@
 //!
 //! # Three replays
 //!
-//! The workspace tests (`tests/tests/replay_*.rs`) use the recorded scenarios under
+//! The workspace tests (`tests/tests/replay.rs`) use the recorded scenarios under
 //! `tests/traces/` three ways: every trace passes the rule checker of `hexapod trace check`
 //! (and hand-broken copies are caught with the right diagnosis); the host frames, fed to
 //! fresh servos by [`firmware::servo_frames`], bring back the recorded responses byte for

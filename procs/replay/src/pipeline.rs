@@ -124,8 +124,20 @@ pub struct RunStats {
     pub joint_samples: u64,
     /// Bus cycles completed.
     pub cycles: u64,
-    /// Largest input-to-wire latency of a cycle's target writes (input stamp to frame start), µs.
+    /// Teleop inputs that reached the wire: each counted once, at the first target write of
+    /// the first cycle whose targets derive from it.
+    pub inputs_on_wire: u64,
+    /// Sum of their input-to-wire latencies (arrival to that frame's start), µs.
+    pub latency_sum_us: u64,
+    /// Largest of them, µs.
     pub latency_max_us: u64,
+}
+
+impl RunStats {
+    /// Mean input-to-wire latency, µs (`None` before any input reached the wire).
+    pub fn latency_mean_us(&self) -> Option<f64> {
+        (self.inputs_on_wire > 0).then(|| self.latency_sum_us as f64 / self.inputs_on_wire as f64)
+    }
 }
 
 /// A recorded replay: the trace and what produced it.
@@ -387,6 +399,7 @@ pub fn record(
     let mut next_line = 2 + options.comments.len();
     let mut records: Vec<Record> = Vec::new();
     let mut now = 0u64;
+    let mut last_input_on_wire = 0u64;
     while now < end_us {
         p.catch_up(now);
         let targets = (p.joints_seq > 0).then_some(TargetsIn {
@@ -415,7 +428,15 @@ pub fn record(
         )
         .map_err(ReplayError::Schedule)?;
         p.stats.cycles += 1;
-        p.stats.latency_max_us = p.stats.latency_max_us.max(report.latency_max_ns / 1000);
+        // The scheduler gives the age of the cycle's input at its first target write; count
+        // each input once, in the first cycle that carries it.
+        if p.joints_input_ns != last_input_on_wire && report.latency_first_ns > 0 {
+            last_input_on_wire = p.joints_input_ns;
+            let us = report.latency_first_ns / 1000;
+            p.stats.inputs_on_wire += 1;
+            p.stats.latency_sum_us += us;
+            p.stats.latency_max_us = p.stats.latency_max_us.max(us);
+        }
     }
     Ok(Recording {
         trace: Trace {

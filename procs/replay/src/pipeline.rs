@@ -201,16 +201,7 @@ fn teleop_command(c: &CommandLine, gait: Gait, seq: u64, t_ns: u64) -> TeleopCom
             input_time_ns: t_ns,
             publish_time_ns: t_ns,
         },
-        client_seq: c.seq,
-        vx: c.vx,
-        vy: c.vy,
-        yaw_rate: c.yaw_rate,
-        height: c.height,
-        yaw: c.yaw,
-        pitch: c.pitch,
-        roll: c.roll,
-        gait: gait.code(),
-        ..TeleopCommand::default()
+        ..c.to_message(gait)
     }
 }
 

@@ -102,18 +102,7 @@ impl Publish {
         if let Some(g) = c.gait {
             self.gait = g;
         }
-        let msg = TeleopCommand {
-            client_seq: c.seq,
-            vx: c.vx,
-            vy: c.vy,
-            yaw_rate: c.yaw_rate,
-            height: c.height,
-            yaw: c.yaw,
-            pitch: c.pitch,
-            roll: c.roll,
-            gait: self.gait.code(),
-            ..TeleopCommand::default()
-        };
+        let msg = c.to_message(self.gait);
         if self.publisher.publish(msg, input_ns).is_err() {
             self.send_errors += 1;
         }

@@ -93,6 +93,26 @@ pub struct CommandLine {
     pub gait: Option<Gait>,
 }
 
+impl CommandLine {
+    /// The `TeleopCommand` message of this line (unstamped), with `gait` the session's gait
+    /// after this line (this line's `gait`, else the one before). The teleop process and the
+    /// replay pipeline both build their messages here.
+    pub fn to_message(&self, gait: Gait) -> shm_types::TeleopCommand {
+        shm_types::TeleopCommand {
+            client_seq: self.seq,
+            vx: self.vx,
+            vy: self.vy,
+            yaw_rate: self.yaw_rate,
+            height: self.height,
+            yaw: self.yaw,
+            pitch: self.pitch,
+            roll: self.roll,
+            gait: gait.code(),
+            ..shm_types::TeleopCommand::default()
+        }
+    }
+}
+
 /// One parsed client line.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ClientLine {

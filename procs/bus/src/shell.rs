@@ -157,6 +157,9 @@ pub enum PortError {
     Configure(serialport::Error),
     /// The device could not be opened for I/O.
     Open(io::Error),
+    /// The kernel's RS485 mode could not be switched on (`echo = "rs485"` on a device whose
+    /// driver has no RS485 support, such as a pseudo-terminal or most USB adapters).
+    Rs485(io::Error),
 }
 
 impl std::fmt::Display for PortError {
@@ -164,6 +167,11 @@ impl std::fmt::Display for PortError {
         match self {
             PortError::Configure(e) => write!(f, "cannot configure the serial port: {e}"),
             PortError::Open(e) => write!(f, "cannot open the serial port: {e}"),
+            PortError::Rs485(e) => write!(
+                f,
+                "cannot switch the serial port to RS485 mode (bus.echo = \"rs485\"): {e}; \
+                 use \"echo\" for a 1-wire adapter that echoes, \"none\" for a two-wire one"
+            ),
         }
     }
 }
@@ -200,6 +208,54 @@ impl SerialLine {
             _config: config,
             file,
         })
+    }
+}
+
+/// `struct serial_rs485` of `<linux/serial.h>` (32 bytes).
+#[repr(C)]
+#[derive(Debug, Default)]
+struct SerialRs485 {
+    flags: u32,
+    delay_rts_before_send: u32,
+    delay_rts_after_send: u32,
+    padding: [u32; 5],
+}
+
+/// `SER_RS485_ENABLED`.
+const SER_RS485_ENABLED: u32 = 1 << 0;
+/// `SER_RS485_RTS_ON_SEND`: RTS (the driver-enable line) high while sending.
+const SER_RS485_RTS_ON_SEND: u32 = 1 << 1;
+
+impl SerialLine {
+    /// Switches the kernel's RS485 mode on (`TIOCSRS485`): the UART driver raises RTS, the
+    /// transceiver's driver enable, while it sends and drops it after the last stop bit, so
+    /// nothing is echoed back and the host needs no timing of its own for the direction.
+    ///
+    /// # Errors
+    /// [`PortError::Rs485`] when the driver has no RS485 support.
+    pub fn enable_rs485(&self) -> Result<(), PortError> {
+        use std::os::fd::AsRawFd;
+        let cfg = SerialRs485 {
+            flags: SER_RS485_ENABLED | SER_RS485_RTS_ON_SEND,
+            ..SerialRs485::default()
+        };
+        // SAFETY: TIOCSRS485 reads one `struct serial_rs485` through the pointer, which
+        // points at a live, properly laid out (repr(C), 32-byte) value for the whole call;
+        // the descriptor is open for the lifetime of `self`. rustix has no wrapper for this
+        // request, and a typed `Ioctl` impl would be just as unsafe.
+        #[allow(unsafe_code)]
+        let rc = unsafe {
+            libc::ioctl(
+                self.file.as_raw_fd(),
+                libc::TIOCSRS485,
+                &cfg as *const SerialRs485,
+            )
+        };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(PortError::Rs485(io::Error::last_os_error()))
+        }
     }
 }
 
@@ -785,6 +841,9 @@ fn rt_thread(
     let pid = std::process::id();
 
     let mut port = SerialLine::open(&opts.port, opts.schedule.baud).map_err(BusError::Port)?;
+    if opts.schedule.echo == rt_config::EchoMode::Rs485 {
+        port.enable_rs485().map_err(BusError::Port)?;
+    }
     tracing::info!(port = %opts.port.display(), baud = opts.schedule.baud, echo = ?opts.schedule.echo,
         response_timeout_us = opts.schedule.response_timeout_us, "serial port open");
     let report = rt_config::rt::apply(&opts.rt);

@@ -60,6 +60,10 @@ fn the_bus_drives_the_simulated_servos_over_a_pty_within_the_rules() {
         ..ScheduleConfig::from_config(&cfg.bus, &cfg.safety)
     };
     let mut port = SerialLine::open(&link, sc.baud).expect("open the pty link");
+    // A pseudo-terminal has no RS485 mode: asking for it is a clear error, not a silent
+    // half-duplex line without direction control.
+    let rs485 = port.enable_rs485().expect_err("a pty has no RS485 mode");
+    assert!(rs485.to_string().contains("RS485"), "{rs485}");
     let (producer, mut consumer) = rtrb::RingBuffer::new(1 << 16);
     let t0 = monotonic_us();
     let mut lp = BusLoop::new(Scheduler::new(sc, &joints).unwrap(), Some(producer), t0);

@@ -431,6 +431,79 @@ impl<S: Service, M: Message> StampedPublisher<S, M> {
     }
 }
 
+/// Period of every process's heartbeat, ns (the supervisor's readiness and liveness signal).
+pub const HEARTBEAT_PERIOD_NS: u64 = 100_000_000;
+
+/// A process's heartbeat publisher: one [`crate::Heartbeat`] every [`HEARTBEAT_PERIOD_NS`]
+/// from [`HeartbeatTx::tick`], and single beats for the start and the stop. Every process of
+/// the set uses it the same way:
+///
+/// ```text
+///   let mut beats = HeartbeatTx::open(&node, &instance, ProcessKind::Gait)?;
+///   loop { ...; beats.tick(now_ns, state, errors, input_time_ns); }
+///   beats.beat(ProcessState::Stopping, errors, input_time_ns);
+/// ```
+///
+/// A beat that cannot be sent is dropped (the supervisor sees the gap); heartbeats never stop
+/// a process.
+#[derive(Debug)]
+pub struct HeartbeatTx<S: Service> {
+    tx: StampedPublisher<S, crate::Heartbeat>,
+    kind: crate::ProcessKind,
+    pid: u32,
+    next_ns: u64,
+}
+
+impl<S: Service> HeartbeatTx<S> {
+    /// Opens the heartbeat service of `instance` on `node` for a process of `kind` (this
+    /// process's PID); the first [`HeartbeatTx::tick`] beats at once.
+    ///
+    /// # Errors
+    /// [`IpcError`] from opening the service or creating the publisher.
+    pub fn open(
+        node: &Node<S>,
+        instance: &Instance,
+        kind: crate::ProcessKind,
+    ) -> Result<Self, IpcError> {
+        let service = open_publish_subscribe::<S, crate::Heartbeat>(node, instance)?;
+        Ok(Self {
+            tx: StampedPublisher::new(publisher(&service)?, None),
+            kind,
+            pid: std::process::id(),
+            next_ns: 0,
+        })
+    }
+
+    /// Publishes a beat with `state` and `errors` (the process's error total) when one is due
+    /// at `now_ns`; returns whether it did.
+    pub fn tick(
+        &mut self,
+        now_ns: u64,
+        state: crate::ProcessState,
+        errors: u64,
+        input_time_ns: u64,
+    ) -> bool {
+        if now_ns < self.next_ns {
+            return false;
+        }
+        self.next_ns = now_ns.saturating_add(HEARTBEAT_PERIOD_NS);
+        self.beat(state, errors, input_time_ns);
+        true
+    }
+
+    /// When the next [`HeartbeatTx::tick`] beats, ns (for a loop that sleeps until then).
+    pub fn next_due_ns(&self) -> u64 {
+        self.next_ns
+    }
+
+    /// Publishes one beat now (e.g. `Starting`, or `Stopping` on the way out).
+    pub fn beat(&mut self, state: crate::ProcessState, errors: u64, input_time_ns: u64) {
+        let mut hb = crate::Heartbeat::new(self.kind, self.pid, state);
+        hb.errors = errors;
+        let _ = self.tx.publish(hb, input_time_ns);
+    }
+}
+
 /// What ended a [`wait_for_notification`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Wake {

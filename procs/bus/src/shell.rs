@@ -42,7 +42,7 @@ use rustix::event::{PollFd, PollFlags};
 use rustix::time::{ClockId, Timespec};
 use shm_types::ipc::{self, Ipc, StampedPublisher};
 use shm_types::{
-    BusState, BusStats, Heartbeat, Instance, JointTargets, LinkState, ProcessKind, ProcessState,
+    BusState, BusStats, Instance, JointTargets, LinkState, ProcessKind, ProcessState,
     ServoFeedback, NOT_AVAILABLE_US,
 };
 
@@ -322,8 +322,8 @@ pub struct CycleTelemetry {
     pub feedback: ServoFeedback,
     /// Bus statistics after the cycle.
     pub stats: BusStats,
-    /// A heartbeat to publish, when one is due.
-    pub heartbeat: Option<Heartbeat>,
+    /// A heartbeat to publish, when one is due: the state and the error total.
+    pub heartbeat: Option<(ProcessState, u64)>,
     /// `input_time_ns` of the joint targets in use (stamped into every message).
     pub input_time_ns: u64,
 }
@@ -794,21 +794,18 @@ fn publisher_thread(
     let mut fb_tx = StampedPublisher::new(ipc::publisher(&fb_srv)?, None);
     let st_srv = ipc::open_publish_subscribe::<Ipc, BusStats>(&node, &opts.instance)?;
     let mut st_tx = StampedPublisher::new(ipc::publisher(&st_srv)?, None);
-    let hb_srv = ipc::open_publish_subscribe::<Ipc, Heartbeat>(&node, &opts.instance)?;
-    let mut hb_tx = StampedPublisher::new(ipc::publisher(&hb_srv)?, None);
-    let pid = std::process::id();
-    let _ = hb_tx.publish(
-        Heartbeat::new(ProcessKind::Bus, pid, ProcessState::Starting),
-        0,
-    );
+    let mut beats = ipc::HeartbeatTx::open(&node, &opts.instance, ProcessKind::Bus)?;
+    beats.beat(ProcessState::Starting, 0, 0);
+    let mut last_errors = 0;
     loop {
         let mut any = false;
         while let Ok(t) = rx.pop() {
             any = true;
             let _ = fb_tx.publish(t.feedback, t.input_time_ns);
             let _ = st_tx.publish(t.stats, t.input_time_ns);
-            if let Some(hb) = t.heartbeat {
-                let _ = hb_tx.publish(hb, t.input_time_ns);
+            if let Some((state, errors)) = t.heartbeat {
+                beats.beat(state, errors, t.input_time_ns);
+                last_errors = errors;
             }
         }
         if !any {
@@ -819,10 +816,7 @@ fn publisher_thread(
             thread::park_timeout(Duration::from_millis(100));
         }
     }
-    let _ = hb_tx.publish(
-        Heartbeat::new(ProcessKind::Bus, pid, ProcessState::Stopping),
-        0,
-    );
+    beats.beat(ProcessState::Stopping, last_errors, 0);
     Ok(())
 }
 
@@ -838,7 +832,6 @@ fn rt_thread(
     let node = ipc::create_node::<Ipc>("bus", &opts.instance, SignalHandlingMode::Disabled)?;
     let targets_srv = ipc::open_publish_subscribe::<Ipc, JointTargets>(&node, &opts.instance)?;
     let targets_rx = ipc::subscriber(&targets_srv)?;
-    let pid = std::process::id();
 
     let mut port = SerialLine::open(&opts.port, opts.schedule.baud).map_err(BusError::Port)?;
     if opts.schedule.echo == rt_config::EchoMode::Rs485 {
@@ -882,15 +875,14 @@ fn rt_thread(
             } else {
                 ProcessState::Ready
             };
-            let mut hb = Heartbeat::new(ProcessKind::Bus, pid, state);
             let c = lp.scheduler().counters();
-            hb.errors = lp.counters().io_errors
+            let errors = lp.counters().io_errors
                 + receive_errors
                 + c.crc_errors
                 + c.timeouts
                 + c.collisions
                 + c.rule_violations;
-            hb
+            (state, errors)
         });
         let posted = outbox.post(CycleTelemetry {
             feedback: lp.feedback(now),

@@ -20,7 +20,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use hexapod_bus::schedule::{ScheduleConfig, Scheduler};
 use hexapod_bus::shell::{BusLoop, Clock, CycleTelemetry, Outbox, Port};
 use hexapod_bus::virtual_time::{Faults, IdealServos, VirtualLine};
-use shm_types::{Heartbeat, JointTargets, ProcessKind, ProcessState};
+use shm_types::{JointTargets, ProcessState};
 
 struct Counting;
 
@@ -132,8 +132,7 @@ fn main() {
                 .expect("cycle");
             // The hand-off to the publisher thread, as the RT thread does it (the heartbeat
             // every tenth cycle); this test thread stands in for the publisher.
-            let heartbeat =
-                (i % 10 == 0).then(|| Heartbeat::new(ProcessKind::Bus, 1, ProcessState::Ready));
+            let heartbeat = (i % 10 == 0).then_some((ProcessState::Ready, u64::from(i)));
             let posted = outbox.post(CycleTelemetry {
                 feedback: lp.feedback(now.get()),
                 stats: lp.stats(),

@@ -12,8 +12,8 @@ use std::time::Duration;
 use iceoryx2::prelude::*;
 use shm_types::ipc::{self, Ipc, StampedPublisher};
 use shm_types::{
-    FootTargets, Gait, Heartbeat, Instance, Pose2, ProcessKind, ProcessState, TeleopCommand, Topic,
-    Twist2, LEGS,
+    FootTargets, Gait, Instance, Pose2, ProcessKind, ProcessState, TeleopCommand, Topic, Twist2,
+    LEGS,
 };
 
 use crate::{default_feet, GaitKind, GaitOutput, GaitParams, GaitPlanner, MotionCommand};
@@ -174,8 +174,7 @@ pub fn run(args: GaitArgs) -> Result<(), GaitProcessError> {
     let feet_wake = ipc::open_event::<Ipc>(&node, &instance, Topic::FootTargets)?;
     let mut feet_tx =
         StampedPublisher::new(ipc::publisher(&feet)?, Some(ipc::notifier(&feet_wake)?));
-    let beats = ipc::open_publish_subscribe::<Ipc, Heartbeat>(&node, &instance)?;
-    let mut beat_tx = StampedPublisher::new(ipc::publisher(&beats)?, None);
+    let mut beats = ipc::HeartbeatTx::open(&node, &instance, ProcessKind::Gait)?;
     let waitset = ipc::waitset::<Ipc>(SignalHandlingMode::HandleTerminationRequests)?;
     let tick = waitset
         .attach_interval(period)
@@ -191,7 +190,6 @@ pub fn run(args: GaitArgs) -> Result<(), GaitProcessError> {
     let mut send_errors = 0u64;
     let mut steps = 0u64;
     let mut stale = true;
-    let mut next_beat = start;
     tracing::info!(instance = %instance, period_ms = cfg.gait.period_s * 1e3, "gait running");
     let result = waitset.wait_and_process(|id| {
         if !id.has_event_from(&tick) {
@@ -215,17 +213,12 @@ pub fn run(args: GaitArgs) -> Result<(), GaitProcessError> {
         if feet_tx.publish(foot_targets(&out), input).is_err() {
             send_errors += 1;
         }
-        if now >= next_beat {
-            next_beat = now + 100_000_000;
-            let state = if stale {
-                ProcessState::Degraded
-            } else {
-                ProcessState::Ready
-            };
-            let mut beat = Heartbeat::new(ProcessKind::Gait, std::process::id(), state);
-            beat.errors = bad_commands + send_errors;
-            let _ = beat_tx.publish(beat, input);
-        }
+        let state = if stale {
+            ProcessState::Degraded
+        } else {
+            ProcessState::Ready
+        };
+        beats.tick(now, state, bad_commands + send_errors, input);
         if end.is_some_and(|e| now >= e) {
             return CallbackProgression::Stop;
         }
@@ -234,13 +227,7 @@ pub fn run(args: GaitArgs) -> Result<(), GaitProcessError> {
     if let Err(e) = result {
         tracing::warn!(error = ?e, "gait waitset ended with an error");
     }
-    let mut beat = Heartbeat::new(
-        ProcessKind::Gait,
-        std::process::id(),
-        ProcessState::Stopping,
-    );
-    beat.errors = bad_commands + send_errors;
-    let _ = beat_tx.publish(beat, 0);
+    beats.beat(ProcessState::Stopping, bad_commands + send_errors, 0);
     tracing::info!(steps, bad_commands, send_errors, "gait stopped");
     Ok(())
 }

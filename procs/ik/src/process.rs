@@ -12,8 +12,8 @@ use iceoryx2::prelude::*;
 use nalgebra::Vector3;
 use shm_types::ipc::{self, Ipc, StampedPublisher, Wake};
 use shm_types::{
-    clamp, FootTargets, Heartbeat, IkStatus, Instance, JointTargets, ProcessKind, ProcessState,
-    Topic, JOINTS_PER_LEG, LEGS,
+    clamp, FootTargets, IkStatus, Instance, JointTargets, ProcessKind, ProcessState, Topic,
+    JOINTS_PER_LEG, LEGS,
 };
 
 use crate::targets::{joint_targets, IkCounters, LegStatus};
@@ -158,8 +158,7 @@ pub fn run(args: IkArgs) -> Result<(), IkProcessError> {
     let joints_wake = ipc::open_event::<Ipc>(&node, &instance, Topic::JointTargets)?;
     let mut joints_tx =
         StampedPublisher::new(ipc::publisher(&joints)?, Some(ipc::notifier(&joints_wake)?));
-    let beats = ipc::open_publish_subscribe::<Ipc, Heartbeat>(&node, &instance)?;
-    let mut beat_tx = StampedPublisher::new(ipc::publisher(&beats)?, None);
+    let mut beats = ipc::HeartbeatTx::open(&node, &instance, ProcessKind::Ik)?;
     let waitset = ipc::waitset::<Ipc>(SignalHandlingMode::HandleTerminationRequests)?;
     let guard = waitset
         .attach_notification(&listener)
@@ -175,7 +174,6 @@ pub fn run(args: IkArgs) -> Result<(), IkProcessError> {
         .map(|d| start.saturating_add((d * 1e9) as u64));
     let mut last_sample_ns = 0u64;
     let mut last_input_ns = 0u64;
-    let mut next_beat = start;
     tracing::info!(instance = %instance, "ik running");
     loop {
         let wake =
@@ -198,25 +196,23 @@ pub fn run(args: IkArgs) -> Result<(), IkProcessError> {
             },
             Wake::Timeout => {}
         }
-        if now >= next_beat {
-            next_beat = now + 100_000_000;
-            let fresh = now.saturating_sub(last_sample_ns) < 100_000_000;
-            let state = if fresh {
-                ProcessState::Ready
-            } else {
-                ProcessState::Degraded
-            };
-            let mut beat = Heartbeat::new(ProcessKind::Ik, std::process::id(), state);
-            beat.errors = bad_samples + send_errors + counters.rejected;
-            let _ = beat_tx.publish(beat, last_input_ns);
-        }
+        let fresh = now.saturating_sub(last_sample_ns) < 100_000_000;
+        let state = if fresh {
+            ProcessState::Ready
+        } else {
+            ProcessState::Degraded
+        };
+        let errors = bad_samples + send_errors + counters.rejected;
+        beats.tick(now, state, errors, last_input_ns);
         if end.is_some_and(|e| now >= e) {
             break;
         }
     }
-    let mut beat = Heartbeat::new(ProcessKind::Ik, std::process::id(), ProcessState::Stopping);
-    beat.errors = bad_samples + send_errors;
-    let _ = beat_tx.publish(beat, last_input_ns);
+    beats.beat(
+        ProcessState::Stopping,
+        bad_samples + send_errors + counters.rejected,
+        last_input_ns,
+    );
     tracing::info!(
         solved = counters.solved,
         clamped = counters.clamped,

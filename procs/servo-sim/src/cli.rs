@@ -167,7 +167,7 @@ pub fn sim_config(args: &SimArgs) -> Result<(SimConfig, PathBuf, u32), String> {
 /// shared memory is unavailable) the simulator still runs, with a warning.
 struct Heartbeats {
     _node: iceoryx2::node::Node<shm_types::ipc::Ipc>,
-    tx: shm_types::ipc::StampedPublisher<shm_types::ipc::Ipc, shm_types::Heartbeat>,
+    tx: shm_types::ipc::HeartbeatTx<shm_types::ipc::Ipc>,
 }
 
 impl Heartbeats {
@@ -181,14 +181,9 @@ impl Heartbeats {
                 iceoryx2::prelude::SignalHandlingMode::Disabled,
             )
             .map_err(|e| e.to_string())?;
-            let service =
-                ipc::open_publish_subscribe::<ipc::Ipc, shm_types::Heartbeat>(&node, &instance)
-                    .map_err(|e| e.to_string())?;
-            let publisher = ipc::publisher(&service).map_err(|e| e.to_string())?;
-            Ok(Self {
-                _node: node,
-                tx: ipc::StampedPublisher::new(publisher, None),
-            })
+            let tx = ipc::HeartbeatTx::open(&node, &instance, shm_types::ProcessKind::ServoSim)
+                .map_err(|e| e.to_string())?;
+            Ok(Self { _node: node, tx })
         };
         match open() {
             Ok(h) => Some(h),
@@ -200,9 +195,7 @@ impl Heartbeats {
     }
 
     fn beat(&mut self, state: shm_types::ProcessState) {
-        let beat =
-            shm_types::Heartbeat::new(shm_types::ProcessKind::ServoSim, std::process::id(), state);
-        let _ = self.tx.publish(beat, 0);
+        self.tx.beat(state, 0, 0);
     }
 }
 

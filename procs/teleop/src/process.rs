@@ -18,7 +18,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use shm_types::ipc::{self, Ipc, StampedPublisher};
 use shm_types::{
-    BusStats, FootTargets, Gait, Heartbeat, Instance, ProcessKind, ProcessState, TeleopCommand,
+    BusStats, FootTargets, Gait, Instance, ProcessKind, ProcessState, TeleopCommand,
     NOT_AVAILABLE_US,
 };
 
@@ -252,8 +252,7 @@ pub fn run(args: TeleopArgs) -> Result<(), TeleopError> {
     let commands = ipc::open_publish_subscribe::<Ipc, TeleopCommand>(&node, &instance)?;
     let feet = ipc::open_publish_subscribe::<Ipc, FootTargets>(&node, &instance)?;
     let bus = ipc::open_publish_subscribe::<Ipc, BusStats>(&node, &instance)?;
-    let beats = ipc::open_publish_subscribe::<Ipc, Heartbeat>(&node, &instance)?;
-    let mut heartbeat = StampedPublisher::new(ipc::publisher(&beats)?, None);
+    let mut beats = ipc::HeartbeatTx::open(&node, &instance, ProcessKind::Teleop)?;
     let default_gait = Gait::from_name(cfg.gait.default_gait.as_str()).unwrap_or(Gait::Tripod);
     let mut sink = Publish {
         publisher: StampedPublisher::new(ipc::publisher(&commands)?, None),
@@ -287,10 +286,8 @@ pub fn run(args: TeleopArgs) -> Result<(), TeleopError> {
         .filter(|d| d.is_finite() && *d >= 0.0)
         .map(|d| start_ns.saturating_add((d * 1e9) as u64));
     let now = ipc::monotonic_ns;
-    let mut next_beat = start_ns;
     let mut next_demo = start_ns;
     const DEMO_PERIOD_NS: u64 = 20_000_000;
-    const BEAT_PERIOD_NS: u64 = 100_000_000;
     let (max_speed, max_yaw_rate) = (cfg.gait.max_speed_mps, cfg.gait.max_yaw_rate_radps);
     let height = cfg.robot.standing_height_m;
 
@@ -299,7 +296,7 @@ pub fn run(args: TeleopArgs) -> Result<(), TeleopError> {
         if end_ns.is_some_and(|e| t >= e) {
             break;
         }
-        let next = next_beat.min(if args.demo.is_some() {
+        let next = beats.next_due_ns().min(if args.demo.is_some() {
             next_demo
         } else {
             u64::MAX
@@ -336,26 +333,17 @@ pub fn run(args: TeleopArgs) -> Result<(), TeleopError> {
                 }
             }
         }
-        if t >= next_beat {
-            next_beat = t + BEAT_PERIOD_NS;
-            let counters = server.counters();
-            let mut beat =
-                Heartbeat::new(ProcessKind::Teleop, std::process::id(), ProcessState::Ready);
-            beat.errors = counters.lines.rejected() + counters.io_errors + sink.send_errors;
-            let _ = heartbeat.publish(beat, sink.last_ns);
-        }
+        let counters = server.counters();
+        let errors = counters.lines.rejected() + counters.io_errors + sink.send_errors;
+        beats.tick(t, ProcessState::Ready, errors, sink.last_ns);
     }
 
     // Swap-out order: stop listening first so new connections reach the new instance.
     server.stop_listening();
     server.disconnect("bye", "teleop is stopping; reconnect");
-    let mut beat = Heartbeat::new(
-        ProcessKind::Teleop,
-        std::process::id(),
-        ProcessState::Stopping,
-    );
-    beat.errors = server.counters().lines.rejected();
-    let _ = heartbeat.publish(beat, sink.last_ns);
+    let counters = server.counters();
+    let errors = counters.lines.rejected() + counters.io_errors + sink.send_errors;
+    beats.beat(ProcessState::Stopping, errors, sink.last_ns);
     let c = server.counters();
     tracing::info!(
         accepted = c.lines.accepted,

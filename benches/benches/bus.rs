@@ -11,11 +11,18 @@
 //!    frame's echo and response bytes), against the ideal-servo line model.
 //! 3. Frame-start lateness on the real clock: the bus's absolute-deadline wait
 //!    (`clock_nanosleep(TIMER_ABSTIME)` + a short spin) against a bare sleep-until loop
-//!    (`clock_nanosleep(TIMER_ABSTIME)` only), in the same run, at the frame slot of 300 µs.
+//!    (`clock_nanosleep(TIMER_ABSTIME)` only), in the same run, at the frame slot of 300 µs;
+//!    once with normal scheduling and once at the bus thread's SCHED_FIFO priority (when the
+//!    OS permits), which is how the bus runs.
 //!
-//! Each table gives median, p99, p99.9 and max.
+//! Each table gives median, p99, p99.9 and max, and the ratio of each case to its baseline
+//! measured in the same run: the cycle against the 9.0 ms floor, the bus's wait against the
+//! bare sleep-until loop, the scheduler's CPU cost against the 300 µs frame slot it must fit
+//! in.
 
 use std::time::Instant;
+
+use hexapod_benches::{bench_mode, timer_cost, Machine, Summary, Table, Unit};
 
 use hexapod_bus::rules::Rules;
 use hexapod_bus::schedule::{Action, ScheduleConfig, Scheduler, TargetsIn, WireEvent};
@@ -27,29 +34,9 @@ use hexapod_servo_sim::bus::BusSim;
 use hexapod_servo_sim::config::SimConfig;
 use rt_config::EchoMode;
 
-fn pct(v: &mut [u64], p: f64) -> u64 {
-    v.sort_unstable();
-    let i = ((v.len() as f64 - 1.0) * p).round() as usize;
-    v[i]
-}
-
-fn row(name: &str, unit: &str, v: &mut [u64]) {
-    let med = pct(v, 0.5);
-    let p99 = pct(v, 0.99);
-    let p999 = pct(v, 0.999);
-    let max = *v.iter().max().unwrap_or(&0);
-    println!("| {name:<44} | {med:>8} | {p99:>8} | {p999:>8} | {max:>8} | {unit} |");
-}
-
-fn header() {
-    println!(
-        "| {:<44} | {:>8} | {:>8} | {:>8} | {:>8} | unit |",
-        "", "median", "p99", "p99.9", "max"
-    );
-    println!(
-        "|{:-<46}|{:-<10}|{:-<10}|{:-<10}|{:-<10}|------|",
-        "", "", "", "", ""
-    );
+/// µs samples as ns for [`Summary`].
+fn us_samples(v: &[u64]) -> Option<Summary> {
+    Summary::of(&mut v.iter().map(|&us| us as f64 * 1e3).collect::<Vec<_>>())
 }
 
 fn joints() -> Vec<rt_config::JointConfig> {
@@ -61,7 +48,8 @@ fn joints() -> Vec<rt_config::JointConfig> {
         .collect()
 }
 
-fn cycle_bench(reads: u8, cycles: usize) {
+/// Cycle periods of the bus against BusSim, and the counters line, for `reads` per cycle.
+fn cycle_bench(t: &mut Table, reads: u8, cycles: usize) {
     let cfg = rt_config::Config::default();
     let sc = ScheduleConfig {
         reads_per_cycle: reads,
@@ -117,15 +105,18 @@ fn cycle_bench(reads: u8, cycles: usize) {
         .map(|r| r.counters.lost_busy)
         .sum();
     let c = *s.counters();
-    let mean = periods.iter().sum::<u64>() as f64 / periods.len() as f64;
+    let mean = periods.iter().sum::<u64>() as f64 / periods.len().max(1) as f64;
     let floor = 9000.0;
-    row(
-        &format!("cycle period, {reads} reads/cycle ({cycles} cycles)"),
-        "µs",
-        &mut periods,
+    let period = us_samples(&periods);
+    t.row(format!("cycle period, {reads} reads/cycle"), period);
+    t.ratio_to(
+        format!("{reads} reads/cycle / 9.0 ms floor"),
+        period,
+        floor * 1e3,
     );
-    println!(
-        "|   mean {mean:.1} µs = {:.4} × floor 9000 µs; responses {}/{} reads, timeouts {}, collisions {}; violations: online {}, trace check {}, firmware lost-busy {}",
+    t.note(format!(
+        "{reads} reads/cycle, {cycles} cycles: mean {mean:.1} µs = {:.4} × floor; responses {}/{} reads, \
+         timeouts {}, collisions {}; violations: online {}, trace check {}, firmware lost-busy {}",
         mean / floor,
         c.responses,
         summary.totals.reads,
@@ -134,10 +125,11 @@ fn cycle_bench(reads: u8, cycles: usize) {
         c.rule_violations,
         summary.violations.len(),
         lost_busy
-    );
+    ));
 }
 
-fn cpu_bench(cycles: usize) {
+/// The scheduler's CPU cost per frame against ideal servos.
+fn cpu_bench(t: &mut Table, cycles: usize) {
     let sc = ScheduleConfig {
         reads_per_cycle: 6,
         ..ScheduleConfig::default()
@@ -205,62 +197,112 @@ fn cpu_bench(cycles: usize) {
             }
         }
     }
-    row("scheduler poll() emitting a frame", "ns", &mut poll_ns);
-    row(
-        "scheduler on_rx_bytes(), one received byte",
-        "ns",
-        &mut rx_ns,
-    );
+    let as_f64 = |v: &[u64]| Summary::of(&mut v.iter().map(|&x| x as f64).collect::<Vec<_>>());
+    let poll = as_f64(&poll_ns);
+    let rx = as_f64(&rx_ns);
+    t.row("scheduler poll() emitting a frame", poll)
+        .row("scheduler on_rx_bytes(), one received byte", rx)
+        .row(
+            "timer: Instant::now() pair (inside every sample)",
+            timer_cost(poll_ns.len().max(1)),
+        )
+        .ratio_to("poll() / 300 µs frame slot", poll, 300_000.0)
+        .ratio_to("on_rx_bytes() / 10 µs byte time", rx, 10_000.0);
+    t.note(format!(
+        "{cycles} cycles of 30 target writes + 6 reads; every call timed on its own"
+    ));
 }
 
-fn lateness_bench(n: usize) {
-    let slot = 300u64;
-    let mut bare = Vec::with_capacity(n);
-    let mut spin50 = Vec::with_capacity(n);
-    let mut spin100 = Vec::with_capacity(n);
-    let mut c50 = MonotonicClock { spin_us: 50 };
-    let mut c100 = MonotonicClock { spin_us: 100 };
-    // Interleave the three so they see the same machine load.
-    let mut t = monotonic_us() + 1000;
-    for _ in 0..n {
-        sleep_until_abs(t);
-        bare.push(monotonic_us().saturating_sub(t));
-        t = monotonic_us() + slot;
-        c50.sleep_until(t);
-        spin50.push(c50.now_us().saturating_sub(t));
-        t = monotonic_us() + slot;
-        c100.sleep_until(t);
-        spin100.push(c100.now_us().saturating_sub(t));
-        t = monotonic_us() + slot;
-    }
-    row("bare clock_nanosleep(ABS) sleep-until", "µs", &mut bare);
-    row(
-        "bus wait: clock_nanosleep(ABS) + 50 µs spin",
-        "µs",
-        &mut spin50,
-    );
-    row(
-        "bus wait: clock_nanosleep(ABS) + 100 µs spin",
-        "µs",
-        &mut spin100,
-    );
+/// Frame-start lateness of the bus's wait against a bare sleep-until, interleaved, on a thread
+/// of its own: with normal scheduling, or at `fifo` (SCHED_FIFO priority) as the bus thread
+/// runs. Fails with the reason when the real-time set-up is refused.
+fn lateness_bench(table: &mut Table, n: usize, fifo: Option<u8>) -> Result<(), String> {
+    let run = move || -> Result<[Vec<u64>; 3], String> {
+        if let Some(priority) = fifo {
+            let report = rt_config::rt::apply(&rt_config::RtSettings {
+                priority: Some(priority),
+                cpus: Vec::new(),
+                mlockall: false,
+            });
+            if !report.fully_applied() {
+                return Err(format!("real-time set-up refused: {report}"));
+            }
+        }
+        let slot = 300u64;
+        let mut bare = Vec::with_capacity(n);
+        let mut spin50 = Vec::with_capacity(n);
+        let mut spin100 = Vec::with_capacity(n);
+        let mut c50 = MonotonicClock { spin_us: 50 };
+        let mut c100 = MonotonicClock { spin_us: 100 };
+        // Interleave the three so they see the same machine load.
+        let mut t = monotonic_us() + 1000;
+        for _ in 0..n {
+            sleep_until_abs(t);
+            bare.push(monotonic_us().saturating_sub(t));
+            t = monotonic_us() + slot;
+            c50.sleep_until(t);
+            spin50.push(c50.now_us().saturating_sub(t));
+            t = monotonic_us() + slot;
+            c100.sleep_until(t);
+            spin100.push(c100.now_us().saturating_sub(t));
+            t = monotonic_us() + slot;
+        }
+        Ok([bare, spin50, spin100])
+    };
+    let [bare, spin50, spin100] = std::thread::spawn(run)
+        .join()
+        .map_err(|_| "the lateness thread panicked".to_string())??;
+    let tag = fifo.map_or(String::new(), |p| format!(" [fifo {p}]"));
+    let bare = us_samples(&bare);
+    let spin50 = us_samples(&spin50);
+    let spin100 = us_samples(&spin100);
+    table
+        .row(format!("bare clock_nanosleep(ABS) sleep-until{tag}"), bare)
+        .row(format!("bus wait: + 50 µs spin (default){tag}"), spin50)
+        .row(format!("bus wait: + 100 µs spin{tag}"), spin100)
+        .ratio(format!("50 µs spin / bare{tag}"), spin50, bare)
+        .ratio(format!("100 µs spin / bare{tag}"), spin100, bare);
+    Ok(())
 }
 
 fn main() {
     // `cargo test --benches` runs bench targets with --bench absent: keep it short then.
-    let quick = !std::env::args().any(|a| a == "--bench");
+    let quick = !bench_mode();
+    let machine = Machine::start();
     let cycles = if quick { 10 } else { 300 };
-    println!("## bus scheduler (virtual time, servo-sim BusSim, 1 Mbaud, echo)");
-    header();
-    cycle_bench(0, cycles);
-    cycle_bench(2, cycles);
-    cycle_bench(6, cycles);
-    println!();
-    println!("## scheduler CPU cost per frame (ideal servos, 6 reads/cycle)");
-    header();
-    cpu_bench(if quick { 10 } else { 3000 });
-    println!();
-    println!("## frame-start lateness on CLOCK_MONOTONIC, 300 µs deadlines, same run");
-    header();
-    lateness_bench(if quick { 50 } else { 5000 });
+    let mut t = Table::new(
+        "bus full-update cycle (virtual time, servo-sim BusSim, 1 Mbaud, echo)",
+        Unit::Us,
+    );
+    cycle_bench(&mut t, 0, cycles);
+    cycle_bench(&mut t, 2, cycles);
+    cycle_bench(&mut t, 6, cycles);
+    t.print();
+    let mut t = Table::new(
+        "scheduler CPU cost per frame (ideal servos, 6 reads/cycle)",
+        Unit::Ns,
+    );
+    cpu_bench(&mut t, if quick { 10 } else { 3000 });
+    t.print();
+    let mut t = Table::new(
+        "frame-start lateness on CLOCK_MONOTONIC, 300 µs deadlines, same run",
+        Unit::Us,
+    );
+    let n = if quick { 50 } else { 5000 };
+    let bus_priority = rt_config::Config::default().rt_for("bus").priority;
+    for fifo in [None, bus_priority] {
+        if let Err(e) = lateness_bench(&mut t, n, fifo) {
+            t.note(format!("lateness run skipped: {e}"));
+        }
+        if bus_priority.is_none() {
+            break;
+        }
+    }
+    t.note(format!(
+        "{n} deadlines per case, the three cases interleaved; first with normal scheduling \
+         (timer slack 50 µs), then [fifo] at the bus thread's SCHED_FIFO priority (no slack); \
+         1 µs resolution, so a 0 µs baseline figure gives an infinite ratio"
+    ))
+    .note(machine.line());
+    t.print();
 }

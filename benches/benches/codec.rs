@@ -1,27 +1,46 @@
 //! servo-fw hot paths: what the firmware does per byte, per frame and per control cycle, and
-//! what the host bus scheduler does per frame.
+//! what the host bus scheduler does per frame (`cargo bench -p hexapod-benches --bench codec`).
+//!
+//! Two passes over the same inputs:
+//!
+//! 1. criterion (groups `codec` and `control`): mean time per call with its confidence
+//!    interval, and change detection against the previous run;
+//! 2. a percentile table (median, p99, p99.9, max per call; [`hexapod_benches::per_call`]:
+//!    each sample is a batch of calls divided by its length), with the CRC-16 over the same
+//!    bytes as the baseline of frame encoding and parsing, measured in the same run, and the
+//!    time budget each path has in the system: a target write's 120 µs on the wire at 1 Mbaud,
+//!    the 9.0 ms full-update floor for a cycle's worth of received bytes, and the firmware's
+//!    2.14 ms control cycle for the PID step and the calibration spline.
 //!
 //! On the servo (Cortex-M0+, 48 MHz, no FPU) these run far slower than here; the numbers are
 //! for comparing changes and for the host side, where the codec runs in the bus thread.
 
-use criterion::{criterion_main, Criterion};
-use servo_fw::protocol::{Direction, Payload, Receiver, Request, MAX_FRAME_LEN};
+use criterion::Criterion;
+use hexapod_benches::{bench_mode, per_call, timer_cost, Machine, Table, Unit};
+use servo_fw::protocol::{crc16, Direction, Payload, Receiver, Request, MAX_FRAME_LEN};
 use servo_fw::{Calibration, CalibrationPoint, Pid, PidGains};
 use std::hint::black_box;
 
-fn codec(c: &mut Criterion) {
-    let mut g = c.benchmark_group("codec");
-    let target = Request::write(5, 4, Payload::from_u16(24248));
-    g.bench_function("emit_target_write_with_crc", |b| {
-        let mut buf = [0u8; MAX_FRAME_LEN];
-        b.iter(|| black_box(black_box(&target).emit(&mut buf)))
-    });
+/// Control cycle of the firmware (ARCHITECTURE.md section 5), s.
+const CONTROL_CYCLE_S: f32 = 0.00214;
+/// A 12-byte target write on the wire at 1 Mbaud, ns.
+const TARGET_WRITE_WIRE_NS: f64 = 120_000.0;
+/// The full-update floor, 30 × (120 + 180) µs, ns.
+const CYCLE_FLOOR_NS: f64 = 9_000_000.0;
+
+fn target() -> Request {
+    Request::write(5, 4, Payload::from_u16(24248))
+}
+
+/// The encoded target write and its length.
+fn target_frame() -> ([u8; MAX_FRAME_LEN], usize) {
     let mut frame = [0u8; MAX_FRAME_LEN];
-    let n = target.emit(&mut frame).unwrap_or(0);
-    g.bench_function("parse_target_write_with_crc", |b| {
-        b.iter(|| black_box(Request::parse_bytes(black_box(&frame[..n]))))
-    });
-    // 30 target writes (one bus cycle) with a garbage byte between some of them.
+    let n = target().emit(&mut frame).unwrap_or(0);
+    (frame, n)
+}
+
+/// 30 target writes (one bus cycle) with a garbage byte between some of them.
+fn cycle_stream() -> Vec<u8> {
     let mut stream = Vec::new();
     for id in 0..30u8 {
         let mut f = [0u8; MAX_FRAME_LEN];
@@ -33,56 +52,156 @@ fn codec(c: &mut Criterion) {
             stream.push(0x55);
         }
     }
+    stream
+}
+
+fn receive_all(stream: &[u8]) -> u32 {
+    let mut rx = Receiver::new(Direction::Requests);
+    let mut frames = 0u32;
+    for &byte in stream {
+        frames += u32::from(rx.push(byte).is_some());
+    }
+    frames
+}
+
+/// Seven calibration points shaped like a real servo's (offset, slope, a ripple).
+fn points() -> [CalibrationPoint; 7] {
+    let x = [0.75, 1.5, 2.4, 3.1, 3.95, 4.8, 5.55];
+    core::array::from_fn(|j| CalibrationPoint {
+        angle_rad: x[j],
+        adc: 2048.0 + 720.0 * (x[j] - core::f64::consts::PI) + 25.0 * (2.0 * x[j]).sin(),
+    })
+}
+
+fn calibration() -> Calibration {
+    Calibration::new(points()).unwrap_or_else(|_| Calibration::nominal())
+}
+
+fn pid() -> Pid {
+    Pid::new(PidGains::THESIS, CONTROL_CYCLE_S, 6.0)
+}
+
+/// Sweeps through `lo..hi` in steps of `step`, wrapping.
+fn sweep(x: &mut f64, lo: f64, hi: f64, step: f64) -> f64 {
+    *x = if *x > hi { lo } else { *x + step };
+    *x
+}
+
+fn codec(c: &mut Criterion) {
+    let mut g = c.benchmark_group("codec");
+    let target = target();
+    g.bench_function("emit_target_write_with_crc", |b| {
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        b.iter(|| black_box(black_box(&target).emit(&mut buf)))
+    });
+    let (frame, n) = target_frame();
+    g.bench_function("parse_target_write_with_crc", |b| {
+        b.iter(|| black_box(Request::parse_bytes(black_box(&frame[..n]))))
+    });
+    let stream = cycle_stream();
     g.bench_function("receiver_30_target_writes", |b| {
-        b.iter(|| {
-            let mut rx = Receiver::new(Direction::Requests);
-            let mut frames = 0u32;
-            for &byte in black_box(&stream) {
-                frames += u32::from(rx.push(byte).is_some());
-            }
-            black_box(frames)
-        })
+        b.iter(|| black_box(receive_all(black_box(&stream))))
     });
     g.finish();
 }
 
 fn control(c: &mut Criterion) {
     let mut g = c.benchmark_group("control");
-    let x = [0.75, 1.5, 2.4, 3.1, 3.95, 4.8, 5.55];
-    let points: [CalibrationPoint; 7] = core::array::from_fn(|j| CalibrationPoint {
-        angle_rad: x[j],
-        adc: 2048.0 + 720.0 * (x[j] - core::f64::consts::PI) + 25.0 * (2.0 * x[j]).sin(),
-    });
     g.bench_function("spline_solve_7_points", |b| {
-        b.iter(|| black_box(Calibration::new(black_box(points))))
+        b.iter(|| black_box(Calibration::new(black_box(points()))))
     });
-    let cal = Calibration::new(points).unwrap_or_else(|_| Calibration::nominal());
+    let cal = calibration();
     g.bench_function("spline_eval_angle_to_adc", |b| {
         let mut p = 0.8;
-        b.iter(|| {
-            p = if p > 5.5 { 0.8 } else { p + 0.013 };
-            black_box(cal.angle_to_adc(black_box(p)))
-        })
+        b.iter(|| black_box(cal.angle_to_adc(black_box(sweep(&mut p, 0.8, 5.5, 0.013)))))
     });
     g.bench_function("spline_inverse_adc_to_angle", |b| {
         let mut a = 300.0;
-        b.iter(|| {
-            a = if a > 3800.0 { 300.0 } else { a + 7.0 };
-            black_box(cal.adc_to_angle(black_box(a)))
-        })
+        b.iter(|| black_box(cal.adc_to_angle(black_box(sweep(&mut a, 300.0, 3800.0, 7.0)))))
     });
     g.bench_function("pid_step", |b| {
-        let mut pid = Pid::new(PidGains::THESIS, 0.00214, 6.0);
-        let mut e = 0.0f32;
-        b.iter(|| {
-            e = if e > 1.0 { -1.0 } else { e + 0.001 };
-            black_box(pid.step(black_box(e)))
-        })
+        let mut pid = pid();
+        let mut e = 0.0f64;
+        b.iter(|| black_box(pid.step(black_box(sweep(&mut e, -1.0, 1.0, 0.001) as f32))))
     });
     g.finish();
 }
 
-/// The group; `criterion_group!` generates an undocumented `pub fn`, hence the allow.
+/// The percentile pass: per-call distributions of the same operations.
+fn tables() {
+    let machine = Machine::start();
+    let samples = if bench_mode() { 100_000 } else { 1_000 };
+    let (frame, n) = target_frame();
+    let target = target();
+    let stream = cycle_stream();
+    let cal = calibration();
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    let crc = per_call(32, samples, || crc16(black_box(&frame[..n - 2])));
+    let emit = per_call(32, samples, || black_box(&target).emit(&mut buf));
+    let parse = per_call(32, samples, || Request::parse_bytes(black_box(&frame[..n])));
+    let receiver = per_call(1, samples / 10, || receive_all(black_box(&stream)));
+    let mut p = 0.8;
+    let eval = per_call(32, samples, || {
+        cal.angle_to_adc(black_box(sweep(&mut p, 0.8, 5.5, 0.013)))
+    });
+    let mut a = 300.0;
+    let inverse = per_call(32, samples, || {
+        cal.adc_to_angle(black_box(sweep(&mut a, 300.0, 3800.0, 7.0)))
+    });
+    let solve = per_call(4, samples / 10, || Calibration::new(black_box(points())));
+    let mut pid = pid();
+    let mut e = 0.0f64;
+    let step = per_call(32, samples, || {
+        pid.step(black_box(sweep(&mut e, -1.0, 1.0, 0.001) as f32))
+    });
+    let timer = timer_cost(samples);
+
+    let mut t = Table::new("servo-fw codec and control, per call (host CPU)", Unit::Ns);
+    t.row(
+        format!(
+            "CRC-16/UMTS over a target write's {} bytes (baseline)",
+            n - 2
+        ),
+        crc,
+    )
+    .row("emit target write with CRC", emit)
+    .row("parse target write with CRC", parse)
+    .row(
+        format!(
+            "receiver: one cycle's {} bytes (30 writes + garbage)",
+            stream.len()
+        ),
+        receiver,
+    )
+    .row("spline eval angle → ADC", eval)
+    .row("spline inverse ADC → angle", inverse)
+    .row("spline solve, 7 points (not-a-knot)", solve)
+    .row("PID step", step)
+    .row("timer: Instant::now() pair (once per batch)", timer)
+    .ratio("emit / CRC", emit, crc)
+    .ratio("parse / CRC", parse, crc)
+    .ratio_to("emit / 120 µs on the wire", emit, TARGET_WRITE_WIRE_NS)
+    .ratio_to("receiver cycle / 9.0 ms floor", receiver, CYCLE_FLOOR_NS)
+    .ratio_to(
+        "PID step / 2.14 ms control cycle",
+        step,
+        f64::from(CONTROL_CYCLE_S) * 1e9,
+    )
+    .ratio_to(
+        "spline eval / 2.14 ms control cycle",
+        eval,
+        f64::from(CONTROL_CYCLE_S) * 1e9,
+    )
+    .note(format!(
+        "{samples} samples per row (receiver and solve: {}); a sample is a batch of 32 calls \
+         (receiver 1, solve 4) divided by its length",
+        samples / 10
+    ))
+    .note(machine.line());
+    t.print();
+}
+
+/// The groups; `criterion_group!` generates an undocumented `pub fn`, hence the allow.
 #[allow(missing_docs)]
 mod group {
     use super::{codec, control};
@@ -98,4 +217,8 @@ mod group {
     }
 }
 
-criterion_main!(group::benches);
+fn main() {
+    group::benches();
+    Criterion::default().configure_from_args().final_summary();
+    tables();
+}

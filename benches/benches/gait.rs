@@ -4,14 +4,21 @@
 //! on the shipped default geometry and parameters, warmed up to steady walking first; each
 //! iteration is one 10 ms step (phase, twist ramp, stance and swing laws of all six legs,
 //! body pose, odometry).
+//!
+//! Two passes: criterion (mean per step with its confidence interval), then a percentile
+//! table of the same steps (median, p99, p99.9, max; each sample a batch of 4 steps divided by
+//! 4) with the ratio to the 2 µs goal.
 
 use std::hint::black_box;
 use std::time::Duration;
 
-use criterion::{criterion_main, Criterion};
+use criterion::Criterion;
+use hexapod_benches::{bench_mode, per_call, timer_cost, verdict, Machine, Table, Unit};
 use hexapod_gait::{GaitKind, GaitParams, GaitPlanner, MotionCommand};
 
 const DT: f64 = 0.01;
+/// Goal of one planner step (issue 2), ns.
+const GOAL_NS: f64 = 2_000.0;
 
 fn planner(gait: GaitKind) -> (GaitPlanner, [MotionCommand; 2]) {
     let cfg = rt_config::Config::default();
@@ -58,6 +65,45 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
+/// The percentile pass over the same steps.
+fn tables() {
+    let machine = Machine::start();
+    let samples = if bench_mode() { 50_000 } else { 500 };
+    let mut t = Table::new("gait planner step, six legs, walking and turning", Unit::Ns);
+    let mut rows = Vec::new();
+    for gait in [GaitKind::Tripod, GaitKind::Wave] {
+        let (mut p, cmds) = planner(gait);
+        let mut k = 0usize;
+        let s = per_call(4, samples, || {
+            k = k.wrapping_add(1);
+            p.step(black_box(&cmds[k & 1]), black_box(DT))
+        });
+        t.row(format!("step, {gait}"), s);
+        rows.push((gait, s));
+    }
+    t.row(
+        "timer: Instant::now() pair (once per batch)",
+        timer_cost(samples),
+    );
+    for (gait, s) in &rows {
+        t.ratio_to(format!("{gait} step / 2 µs goal"), *s, GOAL_NS);
+    }
+    for (gait, s) in &rows {
+        if let Some(s) = s {
+            t.note(format!(
+                "goal (issue 2) {gait}: a step under 2 µs at p99: {:.0} ns, {}",
+                s.p99,
+                verdict(s.p99 < GOAL_NS)
+            ));
+        }
+    }
+    t.note(format!(
+        "{samples} samples per row, each a batch of 4 steps divided by 4"
+    ))
+    .note(machine.line());
+    t.print();
+}
+
 // `criterion_group!` generates an undocumented `pub fn`.
 #[allow(missing_docs)]
 mod group {
@@ -66,11 +112,15 @@ mod group {
 
     criterion_group! {
         name = benches;
-    config = Criterion::default()
-        .warm_up_time(Duration::from_millis(500))
-        .measurement_time(Duration::from_secs(2));
+        config = Criterion::default()
+            .warm_up_time(Duration::from_millis(500))
+            .measurement_time(Duration::from_secs(2));
         targets = bench
     }
 }
-use group::benches;
-criterion_main!(benches);
+
+fn main() {
+    group::benches();
+    Criterion::default().configure_from_args().final_summary();
+    tables();
+}

@@ -35,6 +35,8 @@ use iceoryx2::prelude::*;
 use shm_types::ipc::{self, Ipc, Wake};
 use shm_types::{Instance, JointTargets, Stamp, Topic, JOINTS_PER_LEG, LEGS};
 
+use hexapod_benches::{bench_mode, timer_cost, verdict, Machine, Summary, Table, Unit};
+
 const ROLE_ENV: &str = "HEXAPOD_IPC_BENCH_ROLE";
 const PARENT_PID_ENV: &str = "HEXAPOD_IPC_BENCH_PARENT";
 const ROLE_BUSY: &str = "iceoryx2-busy";
@@ -73,8 +75,7 @@ fn main() {
         }
         return;
     }
-    let bench = std::env::args().any(|a| a == "--bench");
-    let plan = if bench {
+    let plan = if bench_mode() {
         Plan {
             warmup: 2_000,
             hops: 20_000,
@@ -169,160 +170,97 @@ fn hop_cases(plan: &Plan, rt: bool) -> Result<Hops, String> {
 }
 
 fn run(plan: &Plan) -> Result<(), BoxError> {
+    let machine = Machine::start();
     let node = ipc::create_node::<Ipc>(
         "ipc-bench",
         &bench_instance("main")?,
         SignalHandlingMode::Disabled,
     )?;
-    let mut rows: Vec<Row> = Vec::new();
+    let mut t = Table::new(
+        format!(
+            "IPC hop: one JointTargets ({} bytes) between two processes; hop = round trip / 2",
+            core::mem::size_of::<JointTargets>()
+        ),
+        Unit::Us,
+    );
 
-    let timer = timer_overhead(plan.reads);
-    rows.push(Row::new("Instant::now() pair (timer cost)", timer));
+    t.row("Instant::now() pair (timer cost)", timer_cost(plan.reads));
     let (fresh, idle) = latest_read(&node, plan)?;
-    rows.push(Row::new("latest() read, 1 new sample", fresh.clone()));
-    rows.push(Row::new("latest() read, nothing new", idle));
+    t.row("latest() read, 1 new sample", Some(fresh));
+    t.row("latest() read, nothing new", Some(idle));
 
     let normal = hop_cases(plan, false)?;
-    rows.push(Row::new("iceoryx2 hop, busy poll", normal.busy.clone()));
-    rows.push(Row::new(
-        "iceoryx2 hop, event wake-up",
-        normal.event.clone(),
-    ));
-    rows.push(Row::new("unix socket hop", normal.socket.clone()));
+    t.row("iceoryx2 hop, busy poll", Some(normal.busy));
+    t.row("iceoryx2 hop, event wake-up", Some(normal.event));
+    t.row("unix socket hop", Some(normal.socket));
 
     let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
     let rt = if cpus >= 2 {
         match hop_cases(plan, true) {
             Ok(h) => {
-                rows.push(Row::new("iceoryx2 hop, busy poll [fifo]", h.busy.clone()));
-                rows.push(Row::new(
-                    "iceoryx2 hop, event wake-up [fifo]",
-                    h.event.clone(),
-                ));
-                rows.push(Row::new("unix socket hop [fifo]", h.socket.clone()));
+                t.row("iceoryx2 hop, busy poll [fifo]", Some(h.busy));
+                t.row("iceoryx2 hop, event wake-up [fifo]", Some(h.event));
+                t.row("unix socket hop [fifo]", Some(h.socket));
                 Some(h)
             }
             Err(e) => {
-                println!("real-time run skipped: {e}");
+                t.note(format!("real-time run skipped: {e}"));
                 None
             }
         }
     } else {
-        println!("real-time run skipped: needs two CPUs");
+        t.note("real-time run skipped: needs two CPUs");
         None
     };
 
-    print_table(plan, &rows);
-    println!();
-    println!("ratios (same run):");
-    let ratio = |label: &str, h: &Hops| {
-        let busy = h.socket.p50 as f64 / h.busy.p50.max(1) as f64;
-        let event = h.socket.p50 as f64 / h.event.p50.max(1) as f64;
-        println!(
-            "  {label:<8} unix socket p50 / iceoryx2 busy-poll p50 = {busy:7.1}x   goal >= 10x: {}",
-            verdict(busy >= 10.0)
+    let ratios = |t: &mut Table, label: &str, h: &Hops| {
+        t.ratio(
+            format!("unix socket / iceoryx2 busy poll{label}"),
+            Some(h.socket),
+            Some(h.busy),
         );
-        println!("  {label:<8} unix socket p50 / iceoryx2 event p50     = {event:7.1}x");
+        t.ratio(
+            format!("unix socket / iceoryx2 event{label}"),
+            Some(h.socket),
+            Some(h.event),
+        );
     };
-    ratio("normal", &normal);
+    ratios(&mut t, "", &normal);
     if let Some(h) = &rt {
-        ratio("[fifo]", h);
+        ratios(&mut t, " [fifo]", h);
     }
-    println!(
-        "  latest() p99 with a new sample = {:.3} us   goal < 1 us: {}",
-        us(fresh.p99),
-        verdict(fresh.p99 < 1_000)
-    );
+    t.note(format!(
+        "{} hops and {} reads per case ({} warm-up); [fifo]: both sides SCHED_FIFO {RT_PRIORITY}, \
+         pinned to CPUs {PARENT_CPU} and {CHILD_CPU}",
+        plan.hops, plan.reads, plan.warmup
+    ));
+    let goal = |t: &mut Table, label: &str, h: &Hops| {
+        let busy = h.socket.median / h.busy.median.max(1.0);
+        t.note(format!(
+            "goal: iceoryx2 busy-poll hop at least 10× faster than the Unix socket at p50{label}: \
+             {busy:.1}×, {}",
+            verdict(busy >= 10.0)
+        ));
+    };
+    goal(&mut t, "", &normal);
+    if let Some(h) = &rt {
+        goal(&mut t, " [fifo]", h);
+    }
+    t.note(format!(
+        "goal: the bus thread's latest-sample read under 1 µs p99: {:.3} µs, {}",
+        fresh.p99 / 1e3,
+        verdict(fresh.p99 < 1_000.0)
+    ));
+    t.note(machine.line());
+    t.print();
     Ok(())
 }
 
-fn verdict(ok: bool) -> &'static str {
-    if ok {
-        "met"
-    } else {
-        "NOT met"
-    }
-}
+/// Hop and read times of one case, ns.
+type Stats = Summary;
 
-// ---------------------------------------------------------------------------------------------
-// Statistics
-
-#[derive(Clone)]
-struct Stats {
-    n: usize,
-    p50: u64,
-    p99: u64,
-    p999: u64,
-    max: u64,
-}
-
-impl Stats {
-    fn from_ns(mut samples: Vec<u64>) -> Stats {
-        samples.sort_unstable();
-        let n = samples.len();
-        let at = |q: f64| -> u64 {
-            if n == 0 {
-                return 0;
-            }
-            let rank = ((q * n as f64).ceil() as usize).clamp(1, n);
-            samples[rank - 1]
-        };
-        Stats {
-            n,
-            p50: at(0.50),
-            p99: at(0.99),
-            p999: at(0.999),
-            max: samples.last().copied().unwrap_or(0),
-        }
-    }
-}
-
-struct Row {
-    name: &'static str,
-    stats: Stats,
-}
-
-impl Row {
-    fn new(name: &'static str, stats: Stats) -> Row {
-        Row { name, stats }
-    }
-}
-
-fn us(ns: u64) -> f64 {
-    ns as f64 / 1_000.0
-}
-
-fn print_table(plan: &Plan, rows: &[Row]) {
-    let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
-    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    let load: Vec<&str> = load.split_whitespace().take(3).collect();
-    println!(
-        "ipc bench: JointTargets = {} bytes, {} hops and {} reads per case ({} warm-up), \
-         {cpus} CPUs, load average {}",
-        core::mem::size_of::<JointTargets>(),
-        plan.hops,
-        plan.reads,
-        plan.warmup,
-        load.join(" ")
-    );
-    println!("hop = round trip / 2; all times in us");
-    println!();
-    println!(
-        "{:<36} {:>9} {:>10} {:>10} {:>10} {:>10}",
-        "case", "n", "median", "p99", "p99.9", "max"
-    );
-    for r in rows {
-        let s = &r.stats;
-        println!(
-            "{:<36} {:>9} {:>10.3} {:>10.3} {:>10.3} {:>10.3}",
-            r.name,
-            s.n,
-            us(s.p50),
-            us(s.p99),
-            us(s.p999),
-            us(s.max)
-        );
-    }
+fn stats(samples: Vec<u64>) -> Result<Stats, BoxError> {
+    Summary::of_u64(&samples).ok_or_else(|| "no samples".into())
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -330,15 +268,6 @@ fn print_table(plan: &Plan, rows: &[Row]) {
 
 fn elapsed_ns(since: Instant) -> u64 {
     u64::try_from(since.elapsed().as_nanos()).unwrap_or(u64::MAX)
-}
-
-fn timer_overhead(n: usize) -> Stats {
-    let mut samples = Vec::with_capacity(n);
-    for _ in 0..n {
-        let t = Instant::now();
-        samples.push(elapsed_ns(t));
-    }
-    Stats::from_ns(samples)
 }
 
 fn targets(seq: u64) -> JointTargets {
@@ -385,7 +314,7 @@ fn latest_read(node: &Node<Ipc>, plan: &Plan) -> Result<(Stats, Stats), BoxError
             idle.push(dt_idle);
         }
     }
-    Ok((Stats::from_ns(fresh), Stats::from_ns(idle)))
+    Ok((stats(fresh)?, stats(idle)?))
 }
 
 fn spawn_child(role: &str, rt: bool) -> Result<Child, BoxError> {
@@ -517,7 +446,7 @@ fn iceoryx_hops(node: &Node<Ipc>, role: &str, plan: &Plan, rt: bool) -> Result<S
     side.publisher.send_copy(targets(STOP_SEQ))?;
     side.notifier.notify()?;
     wait_child(child)?;
-    Ok(Stats::from_ns(samples))
+    stats(samples)
 }
 
 fn encode(t: &JointTargets, out: &mut [u8; WIRE_LEN]) {
@@ -591,7 +520,7 @@ fn socket_hops(plan: &Plan, rt: bool) -> Result<Stats, BoxError> {
     }
     drop(stream);
     wait_child(child)?;
-    Ok(Stats::from_ns(samples))
+    stats(samples)
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -10,11 +10,15 @@
 //! Each benchmark runs twice: group `kinematics` by wall clock (criterion's default) and group
 //! `kinematics_cpu_time` by the thread's CPU clock (`CLOCK_THREAD_CPUTIME_ID`), which is the
 //! cost per call even when a shared machine deschedules the bench.
+//!
+//! A last pass prints the percentile table (median, p99, p99.9, max per call; each sample a
+//! batch of calls divided by its length) of the same four cases, with the ratio to the goal.
 
 use std::hint::black_box;
 use std::time::Duration;
 
-use criterion::{criterion_main, Criterion};
+use criterion::Criterion;
+use hexapod_benches::{bench_mode, per_call, timer_cost, verdict, Machine, Table, Unit};
 use hexapod_ik::{Body, JointAngles, LegId, LEG_COUNT};
 use nalgebra::Vector3;
 use rustix::time::{clock_gettime, ClockId};
@@ -23,6 +27,8 @@ use rustix::time::{clock_gettime, ClockId};
 const TABLE: usize = 64;
 const STANCE_RADIUS: f64 = 0.13;
 const STANDING_HEIGHT: f64 = 0.07;
+/// Goal per leg (issue 2), ns.
+const GOAL_PER_LEG_NS: f64 = 250.0;
 
 /// Deterministic pseudo-random numbers in [-1, 1) (SplitMix64).
 struct Rng(u64);
@@ -153,6 +159,63 @@ fn cpu_time(iters: u64, f: &mut impl FnMut()) -> Duration {
     now().saturating_sub(start)
 }
 
+/// The percentile pass over the same targets.
+fn tables() {
+    let machine = Machine::start();
+    let samples = if bench_mode() { 50_000 } else { 500 };
+    let body = Body::default_estimate();
+    let table = targets(&body);
+    let leg = LegId::ALL[0];
+    let angles: Vec<JointAngles> = table
+        .iter()
+        .filter_map(|(f, d)| body.solve_leg(leg, &f[0], &d[0]).angles().copied())
+        .collect();
+    let far = Vector3::new(1.0, 1.0, -0.5);
+    let down = -Vector3::z();
+    let mut k = 0usize;
+    let one = per_call(16, samples, || {
+        k = (k + 1) % TABLE;
+        let (feet, dirs) = &table[k];
+        body.solve_leg(leg, black_box(&feet[0]), black_box(&dirs[0]))
+    });
+    let six = per_call(4, samples, || {
+        k = (k + 1) % TABLE;
+        let (feet, dirs) = &table[k];
+        body.solve_body(black_box(feet), black_box(dirs))
+    });
+    let fk = per_call(16, samples, || {
+        k = (k + 1) % angles.len().max(1);
+        angles.get(k).map(|a| body.forward_leg(leg, black_box(a)))
+    });
+    let worst = per_call(16, samples, || {
+        body.solve_leg(leg, black_box(&far), black_box(&down))
+    });
+    let mut t = Table::new("leg kinematics, per call", Unit::Ns);
+    t.row("IK one leg", one)
+        .row("IK six legs", six)
+        .row("FK one leg", fk)
+        .row("IK one leg, out of reach (clamped)", worst)
+        .row(
+            "timer: Instant::now() pair (once per batch)",
+            timer_cost(samples),
+        )
+        .ratio_to("IK one leg / 250 ns goal", one, GOAL_PER_LEG_NS)
+        .ratio_to("IK six legs / 6 × 250 ns goal", six, 6.0 * GOAL_PER_LEG_NS)
+        .ratio_to("IK out of reach / 250 ns goal", worst, GOAL_PER_LEG_NS);
+    if let Some(s) = one {
+        t.note(format!(
+            "goal (issue 2): IK under 250 ns per leg at p99: {:.0} ns, {}",
+            s.p99,
+            verdict(s.p99 < GOAL_PER_LEG_NS)
+        ));
+    }
+    t.note(format!(
+        "{samples} samples per row, each a batch of 16 calls (six legs: 4) divided by its length"
+    ))
+    .note(machine.line());
+    t.print();
+}
+
 /// The group; `criterion_group!` generates an undocumented `pub fn`, hence the allow.
 #[allow(missing_docs)]
 mod group {
@@ -170,4 +233,8 @@ mod group {
         targets = kinematics
     }
 }
-criterion_main!(group::benches);
+fn main() {
+    group::benches();
+    Criterion::default().configure_from_args().final_summary();
+    tables();
+}

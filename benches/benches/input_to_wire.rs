@@ -85,8 +85,8 @@ fn main() {
     iceoryx2::prelude::set_log_level(LogLevel::Error);
     let seconds = seconds_arg().unwrap_or(if bench_mode() { 25.0 } else { 3.0 });
     let machine = Machine::start();
-    match run(seconds) {
-        Ok(()) => println!("{}", machine.line()),
+    match run(seconds, &machine) {
+        Ok(()) => {}
         Err(e) => {
             eprintln!("input_to_wire bench failed: {e}");
             std::process::exit(1);
@@ -488,7 +488,7 @@ impl Drop for SetOnDrop<'_> {
     }
 }
 
-fn run(seconds: f64) -> Result<(), BoxError> {
+fn run(seconds: f64, machine: &Machine) -> Result<(), BoxError> {
     let cfg = rt_config::Config::default();
     let mut set = ProcessSet::start()?;
     let up = set.wait_all_ready()?;
@@ -537,7 +537,7 @@ fn run(seconds: f64) -> Result<(), BoxError> {
     })?;
 
     let stopped = set.stop();
-    report(
+    let mut table = report(
         &cfg,
         seconds,
         &observed,
@@ -546,19 +546,21 @@ fn run(seconds: f64) -> Result<(), BoxError> {
         &sent,
         status.as_ref(),
     );
-    match stopped {
+    let clean = matches!(stopped, Some((st, false)) if st.success());
+    table.note(match stopped {
         Some((st, false)) if st.success() => {
-            println!("process set stopped cleanly by SIGTERM ({st})")
+            format!("process set stopped cleanly by SIGTERM ({st})")
         }
-        Some((st, killed)) => {
-            return Err(format!(
-                "the process set did not stop cleanly: {st}{}\n{}",
-                if killed { " after SIGKILL" } else { "" },
-                set.log_tail()
-            )
-            .into())
-        }
-        None => return Err("the process set had already exited".into()),
+        Some((st, killed)) => format!(
+            "the process set did NOT stop cleanly: {st}{}",
+            if killed { " after SIGKILL" } else { "" }
+        ),
+        None => "the process set had already exited before the end".to_owned(),
+    });
+    table.note(machine.line());
+    table.print();
+    if !clean {
+        return Err(format!("the process set did not stop cleanly:\n{}", set.log_tail()).into());
     }
     if sent.errors > 0 {
         return Err(format!(
@@ -626,6 +628,7 @@ fn stages(o: &Observed, sent: &Sent) -> Stages {
     s
 }
 
+/// The table of the run (printed by the caller after the stop note).
 fn report(
     cfg: &rt_config::Config,
     seconds: f64,
@@ -634,7 +637,7 @@ fn report(
     fifo: bool,
     sent: &Sent,
     status: Option<&serde_json::Value>,
-) {
+) -> Table {
     let mut st = stages(o, sent);
     let total = Summary::of(&mut st.total);
     let mut t = Table::new(
@@ -740,5 +743,5 @@ fn report(
     } else {
         t.note("goal: not evaluated, the bus reported no input-to-wire latency");
     }
-    t.print();
+    t
 }

@@ -153,7 +153,8 @@ struct Ratio {
 /// | case | n | median | p99 | p99.9 | max |
 /// ```
 ///
-/// then the ratio rows ([`Table::ratio`], [`Table::ratio_to`]) and free notes.
+/// then the ratio rows ([`Table::ratio`], [`Table::ratio_to`]) and the notes, as a Markdown
+/// list.
 #[derive(Debug, Clone)]
 pub struct Table {
     title: String,
@@ -290,7 +291,7 @@ impl Table {
         if !self.notes.is_empty() {
             let _ = writeln!(s);
             for n in &self.notes {
-                let _ = writeln!(s, "{n}");
+                let _ = writeln!(s, "- {n}");
             }
         }
         s
@@ -512,7 +513,7 @@ mod tests {
             ["case / 1 µs", "ratio", "2.00×", "4.00×", "4.00×", "4.00×"]
         );
         assert!(!text.contains("missing"));
-        assert!(text.ends_with("\na note\n"));
+        assert!(text.ends_with("\n- a note\n"));
     }
 
     #[test]

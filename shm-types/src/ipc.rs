@@ -212,7 +212,8 @@ pub fn node_name(process: &str, instance: &Instance, pid: u32) -> String {
     std::format!("{SERVICE_PREFIX}/{instance}/{process}/{pid}")
 }
 
-/// Creates the node of this process, named [`node_name`]`(process, instance, own pid)`.
+/// Creates the node of this process, named [`node_name`]`(process, instance, own pid)` (and,
+/// the first time, sets iceoryx2's log level: `Error` unless `$IOX2_LOG_LEVEL` says otherwise).
 ///
 /// # Errors
 /// [`IpcError::NodeName`] for a process name iceoryx2 rejects, [`IpcError::Node`] when iceoryx2
@@ -222,11 +223,21 @@ pub fn create_node<S: Service>(
     instance: &Instance,
     signals: SignalHandlingMode,
 ) -> Result<Node<S>, IpcError> {
+    quiet_iceoryx2_log();
     let name = NodeName::new(&node_name(process, instance, std::process::id()))?;
     Ok(NodeBuilder::new()
         .name(&name)
         .signal_handling_mode(signals)
         .create::<S>()?)
+}
+
+/// iceoryx2's own log level for this process, set once before the first node: `Error`
+/// unless `$IOX2_LOG_LEVEL` says otherwise. At its default (`Info`) every process of the set
+/// prints a warning at start that no iceoryx2 configuration file was loaded (the built-in
+/// defaults are what the controller uses); failures reach the caller as [`IpcError`]s anyway.
+fn quiet_iceoryx2_log() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| set_log_level_from_env_or(LogLevel::Error));
 }
 
 fn iceoryx_service_name(name: &crate::names::ServiceNameBuf) -> Result<ServiceName, IpcError> {

@@ -662,6 +662,12 @@ impl Checker {
     /// before, if it wrote any target. From the first call on, cycles come from the marks only.
     pub fn begin_cycle(&mut self, line: usize, t_us: u64, mut sink: impl FnMut(CheckEvent)) {
         self.marked = true;
+        self.start_cycle(line, t_us, &mut sink);
+    }
+
+    /// Ends the open cycle, reporting it if it wrote any target (a cycle cut from the target
+    /// writes always has), and starts one at the frame of `line`.
+    fn start_cycle(&mut self, line: usize, t_us: u64, sink: &mut impl FnMut(CheckEvent)) {
         if let Some((start, l0)) = self.cycle_start {
             if self.cycle_targets.iter().any(|&w| w != 0) {
                 sink(CheckEvent::Cycle(CycleSeen {
@@ -695,18 +701,7 @@ impl Checker {
             bits & !own != 0
         });
         if id == first && (self.cycle_start.is_none() || others) {
-            if let Some((start, l0)) = self.cycle_start {
-                sink(CheckEvent::Cycle(CycleSeen {
-                    index: self.cycles,
-                    line: l0,
-                    start_us: start,
-                    period_us: t_us - start.min(t_us),
-                    targets: self.cycle_targets,
-                }));
-                self.cycles += 1;
-            }
-            self.cycle_start = Some((t_us, line));
-            self.cycle_targets = [0; 4];
+            self.start_cycle(line, t_us, sink);
         }
         bit_set(&mut self.cycle_targets, id);
     }

@@ -169,9 +169,7 @@ impl Drop for System {
             // SIGTERM: the supervisor stops its processes in reverse order; SIGKILL after a
             // grace period (its children then die with it or are reaped by the next test's
             // dead-node clean-up).
-            let _ = Command::new("kill")
-                .args(["-TERM", &child.id().to_string()])
-                .status();
+            signal(child.id(), "TERM");
             let end = Instant::now() + Duration::from_secs(10);
             while Instant::now() < end {
                 if let Ok(Some(_)) = child.try_wait() {
@@ -205,6 +203,16 @@ pub fn process<'a>(status: &'a serde_json::Value, name: &str) -> Option<&'a serd
         .as_array()?
         .iter()
         .find(|p| p["name"] == name)
+}
+
+/// Sends signal `sig` (`"TERM"`, `"KILL"`, ...) to the process `pid` with kill(1); true when
+/// it was delivered. Tests signal only processes they started, by PID.
+pub fn signal(pid: u32, sig: &str) -> bool {
+    Command::new("kill")
+        .arg(format!("-{sig}"))
+        .arg(pid.to_string())
+        .status()
+        .is_ok_and(|s| s.success())
 }
 
 /// Whether a process with this PID exists (and is not a zombie).

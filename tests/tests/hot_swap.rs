@@ -202,9 +202,7 @@ struct KillOnDrop(Option<u32>);
 impl Drop for KillOnDrop {
     fn drop(&mut self) {
         if let Some(pid) = self.0.filter(|&p| pid_alive(p)) {
-            let _ = Command::new("kill")
-                .args(["-KILL", &pid.to_string()])
-                .status();
+            hexapod_tests::signal(pid, "KILL");
         }
     }
 }

@@ -23,11 +23,7 @@ fn the_set_stops_when_its_supervisor_is_killed() {
     assert_eq!(children.len(), 5);
     std::thread::sleep(Duration::from_millis(500));
 
-    let killed = std::process::Command::new("kill")
-        .args(["-KILL", &sys.pid().to_string()])
-        .status()
-        .unwrap();
-    assert!(killed.success());
+    assert!(hexapod_tests::signal(sys.pid(), "KILL"));
     let exit = sys
         .wait_exit(Duration::from_secs(10))
         .expect("supervisor gone");
@@ -42,9 +38,7 @@ fn the_set_stops_when_its_supervisor_is_killed() {
     let left: Vec<u32> = children.iter().copied().filter(|&p| pid_alive(p)).collect();
     // Do not leave them running if the assertion fails.
     for p in &left {
-        let _ = std::process::Command::new("kill")
-            .args(["-KILL", &p.to_string()])
-            .status();
+        hexapod_tests::signal(*p, "KILL");
     }
     assert!(
         left.is_empty(),

@@ -61,11 +61,7 @@ fn demo_walk_is_traced_followed_and_survives_an_ik_kill() {
     std::thread::sleep(Duration::from_secs(3));
     let ik_pid = process(&up, "ik").unwrap()["pid"].as_u64().unwrap() as u32;
     assert!(pid_alive(ik_pid));
-    let killed = std::process::Command::new("kill")
-        .args(["-KILL", &ik_pid.to_string()])
-        .status()
-        .unwrap();
-    assert!(killed.success());
+    assert!(hexapod_tests::signal(ik_pid, "KILL"));
     let t_kill = std::time::Instant::now();
 
     // The supervisor notices and restarts it.
@@ -91,8 +87,6 @@ fn demo_walk_is_traced_followed_and_survives_an_ik_kill() {
             "{name} was not restarted"
         );
     }
-    // The kill happened between two bus frames: record its time on the trace's clock from
-    // the status (uptime of the supervisor's bus) later; here only the wall time matters.
     let status = sys.wait_exit(Duration::from_secs(40)).unwrap_or_else(|| {
         panic!(
             "hexapod run did not stop after --duration:\n{}",

@@ -108,7 +108,7 @@ pub use codes::{
     BusState, Gait, IkStatus, LinkState, ProcessKind, ProcessState, ServoErrorCode, UnknownCode,
 };
 pub use messages::{
-    clamp, BusStats, FootTargets, Heartbeat, JointTargets, Message, Pose2, Sequencer,
+    clamp, BusStats, FootTargets, Heartbeat, JointTargets, Message, Motion, Pose2, Sequencer,
     ServoFeedback, Stamp, TeleopCommand, Twist2, INPUTS_PER_STATS, JOINTS_PER_LEG, LEGS,
     NOT_AVAILABLE_US, SERVOS,
 };

@@ -131,10 +131,88 @@ pub struct Pose2 {
     pub yaw: f64,
 }
 
+/// Commanded motion (ARCHITECTURE.md section 9): body velocity and body pose, SI units. The one
+/// record of the seven numbers an operator commands: teleop's lines, its remote, the gait's
+/// planner input and the status lines all carry it.
+///
+/// Velocities are of the body centre in the ground-aligned body frame S0; height and Euler
+/// angles are the body pose of thesis 6.2 (eq. 6.16).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[repr(C)]
+#[type_name("Motion.v1")]
+pub struct Motion {
+    /// Commanded forward speed along x of S0. `[m/s]`
+    pub vx: f64,
+    /// Commanded sideways speed along y of S0 (left positive). `[m/s]`
+    pub vy: f64,
+    /// Commanded turn rate about z of S0 (counter-clockwise positive). `[rad/s]`
+    pub yaw_rate: f64,
+    /// Commanded body height above the ground. `[m]`
+    pub height: f64,
+    /// Commanded body yaw Ψ relative to the feet. `[rad]`
+    pub yaw: f64,
+    /// Commanded body pitch Θ. `[rad]`
+    pub pitch: f64,
+    /// Commanded body roll Φ. `[rad]`
+    pub roll: f64,
+}
+
+impl Motion {
+    /// Standing still, level, at `height` metres.
+    pub const fn stand(height: f64) -> Self {
+        Motion {
+            vx: 0.0,
+            vy: 0.0,
+            yaw_rate: 0.0,
+            height,
+            yaw: 0.0,
+            pitch: 0.0,
+            roll: 0.0,
+        }
+    }
+
+    /// The fields by name, in declaration order.
+    pub const fn fields(&self) -> [(&'static str, f64); 7] {
+        [
+            ("vx", self.vx),
+            ("vy", self.vy),
+            ("yaw_rate", self.yaw_rate),
+            ("height", self.height),
+            ("yaw", self.yaw),
+            ("pitch", self.pitch),
+            ("roll", self.roll),
+        ]
+    }
+
+    /// The first field that is NaN or infinite, by name.
+    pub fn first_non_finite(&self) -> Option<&'static str> {
+        self.fields()
+            .into_iter()
+            .find(|(_, v)| !v.is_finite())
+            .map(|(name, _)| name)
+    }
+
+    /// True when every number is finite.
+    pub fn is_finite(&self) -> bool {
+        self.first_non_finite().is_none()
+    }
+
+    /// The body velocity part.
+    pub const fn twist(&self) -> Twist2 {
+        Twist2 {
+            vx: self.vx,
+            vy: self.vy,
+            yaw_rate: self.yaw_rate,
+        }
+    }
+}
+
 /// One validated teleop command (ARCHITECTURE.md section 9), teleop -> gait.
 ///
 /// `stamp.input_time_ns` is the time teleop received the line; it is the input time every
-/// downstream message carries.
+/// downstream message carries. (The seven motion numbers were fields of their own before
+/// [`Motion`] existed; the layout is the same, so the type name stays `TeleopCommand.v1`.)
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
 #[type_name("TeleopCommand.v1")]
@@ -143,20 +221,8 @@ pub struct TeleopCommand {
     pub stamp: Stamp,
     /// The `seq` field of the client's line, echoed in teleop's status lines. `[1]`
     pub client_seq: u64,
-    /// Commanded forward speed along x of S0. `[m/s]`
-    pub vx: f64,
-    /// Commanded sideways speed along y of S0. `[m/s]`
-    pub vy: f64,
-    /// Commanded turn rate about z of S0. `[rad/s]`
-    pub yaw_rate: f64,
-    /// Commanded body height above the ground. `[m]`
-    pub height: f64,
-    /// Commanded body yaw Ψ (eq. 6.16). `[rad]`
-    pub yaw: f64,
-    /// Commanded body pitch Θ (eq. 6.16). `[rad]`
-    pub pitch: f64,
-    /// Commanded body roll Φ (eq. 6.16). `[rad]`
-    pub roll: f64,
+    /// Commanded body velocity and pose.
+    pub motion: Motion,
     /// Requested gait, a [`Gait`] code. `[code]`
     pub gait: u8,
     /// Always zero. `[-]`
@@ -174,17 +240,7 @@ impl TeleopCommand {
 
     /// True when every number is finite (teleop rejects non-finite input; readers check again).
     pub fn is_finite(&self) -> bool {
-        [
-            self.vx,
-            self.vy,
-            self.yaw_rate,
-            self.height,
-            self.yaw,
-            self.pitch,
-            self.roll,
-        ]
-        .iter()
-        .all(|v| v.is_finite())
+        self.motion.is_finite()
     }
 }
 
@@ -548,6 +604,7 @@ assert_layout! {
     Stamp: size 24, align 8, last publish_time_ns;
     Twist2: size 24, align 8, last yaw_rate;
     Pose2: size 24, align 8, last yaw;
+    Motion: size 56, align 8, last roll;
     TeleopCommand: size 96, align 8, last reserved;
     FootTargets: size 368, align 8, last reserved;
     JointTargets: size 280, align 8, last reserved;
@@ -575,6 +632,8 @@ mod tests {
     fn fields_are_packed_without_implicit_padding() {
         // Each field starts where the previous one ends.
         assert_eq!(offset_of!(TeleopCommand, client_seq), 24);
+        assert_eq!(offset_of!(TeleopCommand, motion), 32);
+        assert_eq!(offset_of!(Motion, roll), 48);
         assert_eq!(offset_of!(TeleopCommand, gait), 88);
         assert_eq!(offset_of!(FootTargets, directions), 24 + 144);
         assert_eq!(offset_of!(FootTargets, velocity), 24 + 288);
@@ -633,8 +692,9 @@ mod tests {
     fn finiteness_checks_see_every_number() {
         let mut cmd = TeleopCommand::default();
         assert!(cmd.is_finite());
-        cmd.roll = f64::NAN;
+        cmd.motion.roll = f64::NAN;
         assert!(!cmd.is_finite());
+        assert_eq!(cmd.motion.first_non_finite(), Some("roll"));
 
         let mut feet = FootTargets::default();
         assert!(feet.is_finite());

@@ -252,7 +252,10 @@ fn latest_prefers_the_newest_publish_time_across_publishers() {
             input_time_ns: publish_time_ns - 10,
             publish_time_ns,
         },
-        vx: publish_time_ns as f64 * 1e-3,
+        motion: shm_types::Motion {
+            vx: publish_time_ns as f64 * 1e-3,
+            ..Default::default()
+        },
         ..TeleopCommand::default()
     };
     // The newer publisher sends first, the old one sends a sample stamped earlier afterwards.
@@ -260,7 +263,7 @@ fn latest_prefers_the_newest_publish_time_across_publishers() {
     old_teleop.send_copy(stamped(9, 1_000)).unwrap();
     let got = ipc::latest(&rx).unwrap().unwrap();
     assert_eq!(got.stamp.publish_time_ns, 2_000);
-    assert_eq!(got.vx, 2.0);
+    assert_eq!(got.motion.vx, 2.0);
 
     // QoS: a third publisher is refused (two overlap during a swap, no more).
     assert!(matches!(

@@ -48,8 +48,10 @@ impl Samples {
         if k.is_multiple_of(2) {
             let c = TeleopCommand {
                 stamp: stamp(k / 2 + 1),
-                vx: 0.03,
-                height: 0.07,
+                motion: shm_types::Motion {
+                    vx: 0.03,
+                    ..shm_types::Motion::stand(0.07)
+                },
                 ..TeleopCommand::default()
             };
             self.view.on_command(&c);

@@ -157,14 +157,7 @@ impl GaitNode {
 /// Two commands ask for the same thing: equal motion fields and gait (stamps and the client's
 /// sequence number aside).
 fn same_command(a: &TeleopCommand, b: &TeleopCommand) -> bool {
-    a.vx == b.vx
-        && a.vy == b.vy
-        && a.yaw_rate == b.yaw_rate
-        && a.height == b.height
-        && a.yaw == b.yaw
-        && a.pitch == b.pitch
-        && a.roll == b.roll
-        && a.gait == b.gait
+    a.motion == b.motion && a.gait == b.gait
 }
 
 fn gait_kind(g: Gait) -> GaitKind {
@@ -196,14 +189,15 @@ fn command_for(
         return (standing, true);
     };
     let gait = c.gait().map(gait_kind).unwrap_or(standing.gait);
+    let p = &c.motion;
     let mut m = MotionCommand {
-        vx: c.vx,
-        vy: c.vy,
-        yaw_rate: c.yaw_rate,
-        height: c.height,
-        yaw: c.yaw,
-        pitch: c.pitch,
-        roll: c.roll,
+        vx: p.vx,
+        vy: p.vy,
+        yaw_rate: p.yaw_rate,
+        height: p.height,
+        yaw: p.yaw,
+        pitch: p.pitch,
+        roll: p.roll,
         gait,
     };
     let stale = now_ns.saturating_sub(c.stamp.input_time_ns) > watchdog_ns;
@@ -253,8 +247,10 @@ mod tests {
                 input_time_ns: t_ns,
                 publish_time_ns: t_ns,
             },
-            vx,
-            height: 0.07,
+            motion: shm_types::Motion {
+                vx,
+                ..shm_types::Motion::stand(0.07)
+            },
             gait: Gait::Tripod.code(),
             ..TeleopCommand::default()
         }
@@ -293,7 +289,7 @@ mod tests {
         n.on_tick(0);
         let mut bad = cmd(MS, f64::NAN);
         assert!(n.on_command(MS, &bad).is_none());
-        bad.vx = 0.0;
+        bad.motion.vx = 0.0;
         bad.gait = 9;
         assert!(n.on_command(MS, &bad).is_none());
         assert_eq!(n.counters().bad_commands, 2);

@@ -5,7 +5,7 @@
 
 use hexapod_gait::GaitNode;
 use proptest::prelude::*;
-use shm_types::{Gait, Stamp, TeleopCommand, LEGS};
+use shm_types::{Gait, Motion, Stamp, TeleopCommand, LEGS};
 
 const MS: u64 = 1_000_000;
 
@@ -16,9 +16,11 @@ fn command(t_ns: u64, vx: f64, vy: f64) -> TeleopCommand {
             input_time_ns: t_ns,
             publish_time_ns: t_ns,
         },
-        vx,
-        vy,
-        height: 0.07,
+        motion: Motion {
+            vx,
+            vy,
+            ..Motion::stand(0.07)
+        },
         gait: Gait::Tripod.code(),
         ..TeleopCommand::default()
     }

@@ -321,7 +321,7 @@ mod tests {
         let cmds: Vec<_> = l.commands().collect();
         assert_eq!(cmds.len(), 2);
         assert_eq!(cmds[0].0, 0);
-        assert_eq!(cmds[0].1.vx, 0.02);
+        assert_eq!(cmds[0].1.motion.vx, 0.02);
         assert_eq!(cmds[1].1.seq, 2);
         assert_eq!(cmds[1].1.gait, Some(shm_types::Gait::Ripple));
         assert_eq!(l.entries[2].event, Event::Disconnect(7));
@@ -462,13 +462,15 @@ mod tests {
     fn written_entries_parse_back() {
         let cmd = CommandLine {
             seq: 9,
-            vx: 0.03,
-            vy: -0.01,
-            yaw_rate: 0.2,
-            height: 0.08,
-            yaw: 0.0,
-            pitch: 0.05,
-            roll: -0.05,
+            motion: shm_types::Motion {
+                vx: 0.03,
+                vy: -0.01,
+                yaw_rate: 0.2,
+                height: 0.08,
+                yaw: 0.0,
+                pitch: 0.05,
+                roll: -0.05,
+            },
             gait: Some(shm_types::Gait::Wave),
         };
         let text = format!("{HEADER_PREFIX}\n{}", command_entry(1234, &cmd));

@@ -9,7 +9,7 @@
 //!   path is a function of the clock, so two teleop instances overlapping during a hot swap
 //!   command the same thing at the same instant.
 
-use shm_types::{Gait, TeleopCommand};
+use shm_types::{Gait, Motion, TeleopCommand};
 
 use crate::demo::DemoPath;
 use crate::protocol::CommandLine;
@@ -69,13 +69,12 @@ impl TeleopNode {
         let m = path.motion(now_ns as f64 * 1e-9, self.max_speed, self.max_yaw_rate);
         let line = CommandLine {
             seq: 0,
-            vx: m.vx,
-            vy: m.vy,
-            yaw_rate: m.yaw_rate,
-            height: self.height,
-            yaw: 0.0,
-            pitch: 0.0,
-            roll: 0.0,
+            motion: Motion {
+                vx: m.vx,
+                vy: m.vy,
+                yaw_rate: m.yaw_rate,
+                ..Motion::stand(self.height)
+            },
             gait: None,
         };
         Some(line.to_message(self.gait))
@@ -114,13 +113,15 @@ mod tests {
     fn line(gait: Option<Gait>) -> CommandLine {
         CommandLine {
             seq: 1,
-            vx: 0.02,
-            vy: 0.0,
-            yaw_rate: 0.0,
-            height: 0.07,
-            yaw: 0.0,
-            pitch: 0.0,
-            roll: 0.0,
+            motion: Motion {
+                vx: 0.02,
+                vy: 0.0,
+                yaw_rate: 0.0,
+                height: 0.07,
+                yaw: 0.0,
+                pitch: 0.0,
+                roll: 0.0,
+            },
             gait,
         }
     }

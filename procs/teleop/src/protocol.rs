@@ -27,7 +27,7 @@
 use core::fmt;
 
 use serde::{Deserialize, Serialize};
-use shm_types::Gait;
+use shm_types::{Gait, Motion};
 
 /// Protocol version this build speaks.
 pub const VERSION: u32 = 1;
@@ -75,20 +75,8 @@ impl Limits {
 pub struct CommandLine {
     /// The client's sequence number, echoed as `ack`.
     pub seq: u64,
-    /// Forward speed. [m/s]
-    pub vx: f64,
-    /// Sideways speed, left positive. [m/s]
-    pub vy: f64,
-    /// Turn rate, counter-clockwise positive. [rad/s]
-    pub yaw_rate: f64,
-    /// Body height. [m]
-    pub height: f64,
-    /// Body yaw Ψ. [rad]
-    pub yaw: f64,
-    /// Body pitch Θ. [rad]
-    pub pitch: f64,
-    /// Body roll Φ. [rad]
-    pub roll: f64,
+    /// The commanded motion, within the limits.
+    pub motion: Motion,
     /// Requested gait; `None` keeps the current one.
     pub gait: Option<Gait>,
 }
@@ -100,13 +88,7 @@ impl CommandLine {
     pub fn to_message(&self, gait: Gait) -> shm_types::TeleopCommand {
         shm_types::TeleopCommand {
             client_seq: self.seq,
-            vx: self.vx,
-            vy: self.vy,
-            yaw_rate: self.yaw_rate,
-            height: self.height,
-            yaw: self.yaw,
-            pitch: self.pitch,
-            roll: self.roll,
+            motion: self.motion,
             gait: gait.code(),
             ..shm_types::TeleopCommand::default()
         }
@@ -314,13 +296,15 @@ pub fn parse_line(line: &[u8], limits: &Limits) -> Result<ClientLine, LineError>
     };
     Ok(ClientLine::Command(CommandLine {
         seq,
-        vx,
-        vy,
-        yaw_rate,
-        height,
-        yaw,
-        pitch,
-        roll,
+        motion: Motion {
+            vx,
+            vy,
+            yaw_rate,
+            height,
+            yaw,
+            pitch,
+            roll,
+        },
         gait,
     }))
 }
@@ -331,26 +315,15 @@ pub fn command_line(cmd: &CommandLine) -> String {
     struct Out<'a> {
         v: u32,
         seq: u64,
-        vx: f64,
-        vy: f64,
-        yaw_rate: f64,
-        height: f64,
-        yaw: f64,
-        pitch: f64,
-        roll: f64,
+        #[serde(flatten)]
+        motion: &'a Motion,
         #[serde(skip_serializing_if = "Option::is_none")]
         gait: Option<&'a str>,
     }
     let out = Out {
         v: VERSION,
         seq: cmd.seq,
-        vx: cmd.vx,
-        vy: cmd.vy,
-        yaw_rate: cmd.yaw_rate,
-        height: cmd.height,
-        yaw: cmd.yaw,
-        pitch: cmd.pitch,
-        roll: cmd.roll,
+        motion: &cmd.motion,
         gait: cmd.gait.map(|g| g.name()),
     };
     let mut s = serde_json::to_string(&out).unwrap_or_default();
@@ -387,25 +360,6 @@ pub fn notice_line(kind: &str, detail: &str) -> String {
     s
 }
 
-/// The command the robot applies, as reported in status lines.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct Applied {
-    /// Forward speed applied. [m/s]
-    pub vx: f64,
-    /// Sideways speed applied. [m/s]
-    pub vy: f64,
-    /// Turn rate applied. [rad/s]
-    pub yaw_rate: f64,
-    /// Body height commanded. [m]
-    pub height: f64,
-    /// Body yaw commanded. [rad]
-    pub yaw: f64,
-    /// Body pitch commanded. [rad]
-    pub pitch: f64,
-    /// Body roll commanded. [rad]
-    pub roll: f64,
-}
-
 /// Input-to-wire latency percentiles over the last few seconds. [µs]
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Latency {
@@ -422,8 +376,9 @@ pub struct StatusLine {
     pub v: u32,
     /// The last accepted `seq` of this client (0 before the first).
     pub ack: u64,
-    /// What the robot applies now.
-    pub applied: Applied,
+    /// What the robot applies now: the applied (ramped, limited) velocity and the commanded
+    /// body pose.
+    pub applied: Motion,
     /// Gait in use.
     pub gait: String,
     /// Duration of the last full bus cycle; 0 before the first. [µs]
@@ -513,9 +468,9 @@ mod tests {
             panic!("not a command")
         };
         assert_eq!(c.seq, 17);
-        assert_eq!(c.vx, 0.0356);
-        assert_eq!(c.vy, 0.0060);
-        assert_eq!(c.height, 0.070);
+        assert_eq!(c.motion.vx, 0.0356);
+        assert_eq!(c.motion.vy, 0.0060);
+        assert_eq!(c.motion.height, 0.070);
         assert_eq!(c.gait, None);
     }
 
@@ -523,13 +478,15 @@ mod tests {
     fn command_line_round_trips() {
         let c = CommandLine {
             seq: 3,
-            vx: 0.01,
-            vy: -0.02,
-            yaw_rate: 0.1,
-            height: 0.07,
-            yaw: 0.05,
-            pitch: -0.05,
-            roll: 0.02,
+            motion: Motion {
+                vx: 0.01,
+                vy: -0.02,
+                yaw_rate: 0.1,
+                height: 0.07,
+                yaw: 0.05,
+                pitch: -0.05,
+                roll: 0.02,
+            },
             gait: Some(Gait::Wave),
         };
         let line = command_line(&c);
@@ -639,10 +596,9 @@ mod tests {
         let s = StatusLine {
             v: 1,
             ack: 9,
-            applied: Applied {
+            applied: Motion {
                 vx: 0.02,
-                height: 0.07,
-                ..Applied::default()
+                ..Motion::stand(0.07)
             },
             gait: "ripple".into(),
             bus_cycle_us: 9010,

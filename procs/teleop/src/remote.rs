@@ -20,7 +20,7 @@ use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use shm_types::Gait;
+use shm_types::{Gait, Motion};
 
 use crate::protocol::{self, CommandLine, RobotLine, StatusLine};
 
@@ -49,20 +49,8 @@ pub struct RemoteArgs {
 /// The command state a remote sends.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CommandState {
-    /// Forward speed. [m/s]
-    pub vx: f64,
-    /// Sideways speed. [m/s]
-    pub vy: f64,
-    /// Turn rate. [rad/s]
-    pub yaw_rate: f64,
-    /// Body height. [m]
-    pub height: f64,
-    /// Body yaw. [rad]
-    pub yaw: f64,
-    /// Body pitch. [rad]
-    pub pitch: f64,
-    /// Body roll. [rad]
-    pub roll: f64,
+    /// Body velocity and pose.
+    pub motion: Motion,
     /// Gait to request.
     pub gait: Gait,
 }
@@ -71,13 +59,7 @@ impl CommandState {
     /// Standing still at `height`.
     pub fn standing(height: f64) -> Self {
         Self {
-            vx: 0.0,
-            vy: 0.0,
-            yaw_rate: 0.0,
-            height,
-            yaw: 0.0,
-            pitch: 0.0,
-            roll: 0.0,
+            motion: Motion::stand(height),
             gait: Gait::Tripod,
         }
     }
@@ -86,13 +68,7 @@ impl CommandState {
     pub fn line(&self, seq: u64) -> CommandLine {
         CommandLine {
             seq,
-            vx: self.vx,
-            vy: self.vy,
-            yaw_rate: self.yaw_rate,
-            height: self.height,
-            yaw: self.yaw,
-            pitch: self.pitch,
-            roll: self.roll,
+            motion: self.motion,
             gait: Some(self.gait),
         }
     }
@@ -102,13 +78,13 @@ impl CommandState {
         format!(
             "Height: {:.0} Yaw: {:03.0} Pitch: {:03.0} Roll: {:03.0} SpeedX: {:.4} SpeedY: {:.4} \
              YawRate: {:.2} Gait: {}",
-            self.height * 1000.0,
-            self.yaw.to_degrees(),
-            self.pitch.to_degrees(),
-            self.roll.to_degrees(),
-            self.vx,
-            self.vy,
-            self.yaw_rate,
+            self.motion.height * 1000.0,
+            self.motion.yaw.to_degrees(),
+            self.motion.pitch.to_degrees(),
+            self.motion.roll.to_degrees(),
+            self.motion.vx,
+            self.motion.vy,
+            self.motion.yaw_rate,
             self.gait
         )
     }
@@ -178,13 +154,13 @@ pub fn parse_script(text: &str, initial: CommandState) -> Result<Vec<ScriptStep>
                 .filter(|v: &f64| v.is_finite())
                 .ok_or_else(|| err(format!("`{value}` is not a finite number")))?;
             match key {
-                "vx" => state.vx = v,
-                "vy" => state.vy = v,
-                "yaw_rate" => state.yaw_rate = v,
-                "height" => state.height = v,
-                "yaw" => state.yaw = v,
-                "pitch" => state.pitch = v,
-                "roll" => state.roll = v,
+                "vx" => state.motion.vx = v,
+                "vy" => state.motion.vy = v,
+                "yaw_rate" => state.motion.yaw_rate = v,
+                "height" => state.motion.height = v,
+                "yaw" => state.motion.yaw = v,
+                "pitch" => state.motion.pitch = v,
+                "roll" => state.motion.roll = v,
                 other => return Err(err(format!("unknown field `{other}`"))),
             }
         }
@@ -456,16 +432,16 @@ pub fn apply_key(state: &mut CommandState, key: char, limits: &RemoteLimits) -> 
     let step_a = 1f64.to_radians();
     let step_w = limits.max_yaw_rate / 10.0;
     match key {
-        'w' => state.height = (state.height + step_h).min(limits.height.1),
-        's' => state.height = (state.height - step_h).max(limits.height.0),
-        'a' => state.yaw = (state.yaw + step_a).min(limits.angles.0),
-        'd' => state.yaw = (state.yaw - step_a).max(-limits.angles.0),
-        'i' => state.pitch = (state.pitch + step_a).min(limits.angles.1),
-        'k' => state.pitch = (state.pitch - step_a).max(-limits.angles.1),
-        'j' => state.roll = (state.roll - step_a).max(-limits.angles.2),
-        'l' => state.roll = (state.roll + step_a).min(limits.angles.2),
-        'z' => state.yaw_rate = (state.yaw_rate + step_w).min(limits.max_yaw_rate),
-        'x' => state.yaw_rate = (state.yaw_rate - step_w).max(-limits.max_yaw_rate),
+        'w' => state.motion.height = (state.motion.height + step_h).min(limits.height.1),
+        's' => state.motion.height = (state.motion.height - step_h).max(limits.height.0),
+        'a' => state.motion.yaw = (state.motion.yaw + step_a).min(limits.angles.0),
+        'd' => state.motion.yaw = (state.motion.yaw - step_a).max(-limits.angles.0),
+        'i' => state.motion.pitch = (state.motion.pitch + step_a).min(limits.angles.1),
+        'k' => state.motion.pitch = (state.motion.pitch - step_a).max(-limits.angles.1),
+        'j' => state.motion.roll = (state.motion.roll - step_a).max(-limits.angles.2),
+        'l' => state.motion.roll = (state.motion.roll + step_a).min(limits.angles.2),
+        'z' => state.motion.yaw_rate = (state.motion.yaw_rate + step_w).min(limits.max_yaw_rate),
+        'x' => state.motion.yaw_rate = (state.motion.yaw_rate - step_w).max(-limits.max_yaw_rate),
         'g' => {
             state.gait = match state.gait {
                 Gait::Tripod => Gait::Ripple,
@@ -474,9 +450,9 @@ pub fn apply_key(state: &mut CommandState, key: char, limits: &RemoteLimits) -> 
             }
         }
         ' ' => {
-            state.vx = 0.0;
-            state.vy = 0.0;
-            state.yaw_rate = 0.0;
+            state.motion.vx = 0.0;
+            state.motion.vy = 0.0;
+            state.motion.yaw_rate = 0.0;
         }
         _ => return false,
     }
@@ -530,8 +506,8 @@ pub fn run_interactive(
                         let (cols, rows) = terminal::size()?;
                         let (vx, vy) =
                             mouse_to_velocity(m.column, m.row, cols, rows, limits.max_speed);
-                        state.vx = vx;
-                        state.vy = vy;
+                        state.motion.vx = vx;
+                        state.motion.vy = vy;
                     }
                     _ => {}
                 }
@@ -604,11 +580,11 @@ mod tests {
         let text = "# demo\n1.0 height=0.07\n2 vx=0.05 gait=ripple # walk\n\n0.5 vx=0\n";
         let steps = parse_script(text, CommandState::standing(0.06)).unwrap();
         assert_eq!(steps.len(), 3);
-        assert_eq!(steps[0].state.height, 0.07);
-        assert_eq!(steps[1].state.vx, 0.05);
-        assert_eq!(steps[1].state.height, 0.07);
+        assert_eq!(steps[0].state.motion.height, 0.07);
+        assert_eq!(steps[1].state.motion.vx, 0.05);
+        assert_eq!(steps[1].state.motion.height, 0.07);
         assert_eq!(steps[2].state.gait, Gait::Ripple);
-        assert_eq!(steps[2].state.vx, 0.0);
+        assert_eq!(steps[2].state.motion.vx, 0.0);
 
         let bad = parse_script("1 vx=0\nfast vx=1\n", CommandState::standing(0.07));
         assert_eq!(bad.unwrap_err().line, 2);
@@ -648,12 +624,15 @@ mod tests {
             apply_key(&mut s, 'i', &limits);
             apply_key(&mut s, 'z', &limits);
         }
-        assert_eq!(s.height, 0.10);
-        assert_eq!(s.pitch, 0.1);
-        assert!((s.yaw_rate - 0.5).abs() < 1e-12);
-        s.vx = 0.05;
+        assert_eq!(s.motion.height, 0.10);
+        assert_eq!(s.motion.pitch, 0.1);
+        assert!((s.motion.yaw_rate - 0.5).abs() < 1e-12);
+        s.motion.vx = 0.05;
         apply_key(&mut s, ' ', &limits);
-        assert_eq!((s.vx, s.vy, s.yaw_rate), (0.0, 0.0, 0.0));
+        assert_eq!(
+            (s.motion.vx, s.motion.vy, s.motion.yaw_rate),
+            (0.0, 0.0, 0.0)
+        );
         apply_key(&mut s, 'g', &limits);
         assert_eq!(s.gait, Gait::Ripple);
         assert!(!apply_key(&mut s, '?', &limits));

@@ -349,6 +349,7 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shm_types::Motion;
 
     fn limits() -> Limits {
         Limits::from_config(&rt_config::Config::default())
@@ -357,13 +358,10 @@ mod tests {
     fn cmd(seq: u64) -> String {
         protocol::command_line(&CommandLine {
             seq,
-            vx: 0.01,
-            vy: 0.0,
-            yaw_rate: 0.0,
-            height: 0.07,
-            yaw: 0.0,
-            pitch: 0.0,
-            roll: 0.0,
+            motion: Motion {
+                vx: 0.01,
+                ..Motion::stand(0.07)
+            },
             gait: None,
         })
     }

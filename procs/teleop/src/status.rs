@@ -8,7 +8,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use shm_types::ipc::{self, Ipc};
 use shm_types::{BusStats, FootTargets};
 
-use crate::protocol::{Applied, CommandLine, Latency, StatusLine};
+use crate::protocol::{CommandLine, Latency, StatusLine};
 use crate::server::StatusSource;
 
 /// Status from what gait and bus publish.
@@ -56,18 +56,11 @@ impl StatusSource for Status {
         self.drain();
         let mut line = StatusLine::default();
         if let Some((c, _)) = self.last_command {
-            line.applied.height = c.height;
-            line.applied.yaw = c.yaw;
-            line.applied.pitch = c.pitch;
-            line.applied.roll = c.roll;
+            line.applied = c.motion;
         }
         if let Some(f) = &self.last_feet {
-            line.applied = Applied {
-                vx: f.velocity.vx,
-                vy: f.velocity.vy,
-                yaw_rate: f.velocity.yaw_rate,
-                ..line.applied
-            };
+            let v = f.velocity;
+            (line.applied.vx, line.applied.vy, line.applied.yaw_rate) = (v.vx, v.vy, v.yaw_rate);
             line.gait = f
                 .gait()
                 .map(|g| g.name().to_string())

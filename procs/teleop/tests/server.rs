@@ -13,6 +13,7 @@ use hexapod_teleop::protocol::{self, CommandLine, StatusLine};
 use hexapod_teleop::server::{
     bind_reuseport, CommandSink, Server, ServerCounters, ServerSettings, StatusSource,
 };
+use shm_types::Motion;
 
 struct Sink(mpsc::Sender<CommandLine>);
 
@@ -91,13 +92,10 @@ impl Drop for Running {
 fn command(seq: u64, vx: f64) -> String {
     protocol::command_line(&CommandLine {
         seq,
-        vx,
-        vy: 0.0,
-        yaw_rate: 0.0,
-        height: 0.07,
-        yaw: 0.0,
-        pitch: 0.0,
-        roll: 0.0,
+        motion: Motion {
+            vx,
+            ..Motion::stand(0.07)
+        },
         gait: None,
     })
 }

@@ -19,7 +19,7 @@
 //! gait); the ranges are teleop's to check, and its error lines reach the page.
 
 use serde::Deserialize;
-use shm_types::Gait;
+use shm_types::{Gait, Motion};
 
 use hexapod_teleop::protocol::CommandLine;
 
@@ -38,20 +38,8 @@ pub enum PageMessage {
 /// The page's command.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveCommand {
-    /// Forward speed, m/s.
-    pub vx: f64,
-    /// Leftward speed, m/s.
-    pub vy: f64,
-    /// Turn rate, rad/s.
-    pub yaw_rate: f64,
-    /// Body height, m.
-    pub height: f64,
-    /// Body yaw, rad.
-    pub yaw: f64,
-    /// Body pitch, rad.
-    pub pitch: f64,
-    /// Body roll, rad.
-    pub roll: f64,
+    /// Body velocity and pose.
+    pub motion: Motion,
     /// Gait to walk with, when the page chose one.
     pub gait: Option<Gait>,
 }
@@ -61,13 +49,7 @@ impl DriveCommand {
     pub fn line(&self, seq: u64) -> CommandLine {
         CommandLine {
             seq,
-            vx: self.vx,
-            vy: self.vy,
-            yaw_rate: self.yaw_rate,
-            height: self.height,
-            yaw: self.yaw,
-            pitch: self.pitch,
-            roll: self.roll,
+            motion: self.motion,
             gait: self.gait,
         }
     }
@@ -143,24 +125,7 @@ pub fn parse_page_message(text: &str) -> Result<PageMessage, PageError> {
             roll,
             gait,
         } => {
-            for (name, v) in [
-                ("vx", vx),
-                ("vy", vy),
-                ("yaw_rate", yaw_rate),
-                ("height", height),
-                ("yaw", yaw),
-                ("pitch", pitch),
-                ("roll", roll),
-            ] {
-                if !v.is_finite() {
-                    return Err(PageError::NotFinite(name));
-                }
-            }
-            let gait = match gait {
-                None => None,
-                Some(g) => Some(Gait::from_name(&g).ok_or(PageError::UnknownGait(g))?),
-            };
-            Ok(PageMessage::Drive(DriveCommand {
+            let motion = Motion {
                 vx,
                 vy,
                 yaw_rate,
@@ -168,8 +133,15 @@ pub fn parse_page_message(text: &str) -> Result<PageMessage, PageError> {
                 yaw,
                 pitch,
                 roll,
-                gait,
-            }))
+            };
+            if let Some(name) = motion.first_non_finite() {
+                return Err(PageError::NotFinite(name));
+            }
+            let gait = match gait {
+                None => None,
+                Some(g) => Some(Gait::from_name(&g).ok_or(PageError::UnknownGait(g))?),
+            };
+            Ok(PageMessage::Drive(DriveCommand { motion, gait }))
         }
     }
 }
@@ -193,7 +165,8 @@ mod tests {
             panic!("{line}")
         };
         assert_eq!(c.seq, 42);
-        assert_eq!((c.vx, c.vy, c.yaw_rate, c.pitch), (0.05, -0.01, 0.2, 0.05));
+        let m = c.motion;
+        assert_eq!((m.vx, m.vy, m.yaw_rate, m.pitch), (0.05, -0.01, 0.2, 0.05));
         assert_eq!(
             parse_page_message(r#"{"type":"release"}"#),
             Ok(PageMessage::Release)

@@ -55,10 +55,8 @@ impl BodyPose {
             ..BodyPose::default()
         };
         if let Some(c) = command.filter(|c| c.is_finite()) {
-            pose.height = c.height;
-            pose.yaw = c.yaw;
-            pose.pitch = c.pitch;
-            pose.roll = c.roll;
+            let m = &c.motion;
+            (pose.height, pose.yaw, pose.pitch, pose.roll) = (m.height, m.yaw, m.pitch, m.roll);
         }
         pose
     }
@@ -227,10 +225,13 @@ mod tests {
         // gait's rule p_S0 = T (g - h z): build the feet of a pitched, rolled body.
         let (body, mut feet, _) = standing();
         let cmd = TeleopCommand {
-            height: 0.08,
-            yaw: 0.1,
-            pitch: 0.12,
-            roll: -0.08,
+            motion: shm_types::Motion {
+                height: 0.08,
+                yaw: 0.1,
+                pitch: 0.12,
+                roll: -0.08,
+                ..Default::default()
+            },
             ..TeleopCommand::default()
         };
         let pose = BodyPose::new(&feet, Some(&cmd), 0.07);

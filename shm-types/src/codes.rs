@@ -162,6 +162,22 @@ u8_code_enum! {
 }
 
 u8_code_enum! {
+    /// Severity of a [`LogLine`](crate::LogLine) (the `tracing` levels).
+    LogLevel {
+        /// A failure: something did not happen that should have.
+        Error = 1 => "error",
+        /// Something unexpected the process handles.
+        Warn = 2 => "warn",
+        /// Normal operation worth a line (start, stop, a swap).
+        Info = 3 => "info",
+        /// Detail for developers.
+        Debug = 4 => "debug",
+        /// Very detailed detail.
+        Trace = 5 => "trace",
+    }
+}
+
+u8_code_enum! {
     /// Life-cycle state a process reports in its heartbeat.
     ProcessState {
         /// Setting up; not yet doing its job.

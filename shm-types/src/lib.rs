@@ -105,12 +105,13 @@ pub mod qos;
 pub mod ipc;
 
 pub use codes::{
-    BusState, Gait, IkStatus, LinkState, ProcessKind, ProcessState, ServoErrorCode, UnknownCode,
+    BusState, Gait, IkStatus, LinkState, LogLevel, ProcessKind, ProcessState, ServoErrorCode,
+    UnknownCode,
 };
 pub use messages::{
-    clamp, BusStats, FootTargets, Heartbeat, JointTargets, Message, Motion, Pose2, Sequencer,
-    ServoFeedback, Stamp, TeleopCommand, Twist2, INPUTS_PER_STATS, JOINTS_PER_LEG, LEGS,
-    NOT_AVAILABLE_US, SERVOS,
+    clamp, BusStats, FootTargets, Heartbeat, JointTargets, LogLine, Message, Motion, Pose2,
+    Sequencer, ServoFeedback, Stamp, TeleopCommand, Twist2, INPUTS_PER_STATS, JOINTS_PER_LEG, LEGS,
+    LOG_TARGET_BYTES, LOG_TEXT_BYTES, NOT_AVAILABLE_US, SERVOS,
 };
 pub use names::{
     event_service_name, service_name, suffix, Instance, InstanceNameError, ServiceNameBuf, Topic,

@@ -21,7 +21,7 @@
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
-use crate::codes::{BusState, Gait, IkStatus, LinkState, ProcessKind, ProcessState};
+use crate::codes::{BusState, Gait, IkStatus, LinkState, LogLevel, ProcessKind, ProcessState};
 use crate::codes::{ServoErrorCode, UnknownCode};
 use crate::names::Topic;
 
@@ -554,6 +554,106 @@ impl Heartbeat {
     }
 }
 
+/// Bytes of text a [`LogLine`] carries; longer lines are cut at a character boundary.
+pub const LOG_TEXT_BYTES: usize = 192;
+/// Bytes of the `tracing` target (module path) a [`LogLine`] carries.
+pub const LOG_TARGET_BYTES: usize = 32;
+
+/// One log line of a process (a `tracing` event: message and fields), every process -> web,
+/// which shows it on the Foxglove `/log` channel and records it in MCAP.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("LogLine.v1")]
+pub struct LogLine {
+    /// Sequence number and clock stamps; `publish_time_ns` is the time of the event.
+    pub stamp: Stamp,
+    /// Operating-system process id. `[-]`
+    pub pid: u32,
+    /// Which process logged, a [`ProcessKind`] code. `[code]`
+    pub kind: u8,
+    /// Severity, a [`LogLevel`] code. `[code]`
+    pub level: u8,
+    /// Bytes of `text` in use. `[B]`
+    pub text_len: u8,
+    /// Bytes of `target` in use. `[B]`
+    pub target_len: u8,
+    /// The event's target (module path), UTF-8, cut to [`LOG_TARGET_BYTES`]. `[-]`
+    pub target: [u8; LOG_TARGET_BYTES],
+    /// The message and its fields as `tracing` formats them, UTF-8. `[-]`
+    pub text: [u8; LOG_TEXT_BYTES],
+}
+
+impl Default for LogLine {
+    fn default() -> Self {
+        LogLine {
+            stamp: Stamp::default(),
+            pid: 0,
+            kind: 0,
+            level: LogLevel::Info.code(),
+            text_len: 0,
+            target_len: 0,
+            target: [0; LOG_TARGET_BYTES],
+            text: [0; LOG_TEXT_BYTES],
+        }
+    }
+}
+
+impl LogLine {
+    /// Which process logged.
+    ///
+    /// # Errors
+    /// [`UnknownCode`] when `kind` is not a [`ProcessKind`] code.
+    pub fn kind(&self) -> Result<ProcessKind, UnknownCode> {
+        ProcessKind::try_from(self.kind)
+    }
+
+    /// The severity.
+    ///
+    /// # Errors
+    /// [`UnknownCode`] when `level` is not a [`LogLevel`] code.
+    pub fn level(&self) -> Result<LogLevel, UnknownCode> {
+        LogLevel::try_from(self.level)
+    }
+
+    /// Sets the text, cut at a character boundary to fit.
+    pub fn set_text(&mut self, text: &str) {
+        self.text_len = copy_cut(&mut self.text, text);
+    }
+
+    /// Sets the target, cut at a character boundary to fit.
+    pub fn set_target(&mut self, target: &str) {
+        self.target_len = copy_cut(&mut self.target, target);
+    }
+
+    /// The text (empty when the bytes are not UTF-8, which `set_text` never writes).
+    pub fn text(&self) -> &str {
+        utf8_prefix(&self.text, self.text_len)
+    }
+
+    /// The target.
+    pub fn target(&self) -> &str {
+        utf8_prefix(&self.target, self.target_len)
+    }
+}
+
+/// Copies the longest prefix of `s` that fits `buf` and ends at a character boundary; returns
+/// its length.
+fn copy_cut(buf: &mut [u8], s: &str) -> u8 {
+    let max = buf.len().min(usize::from(u8::MAX));
+    let mut n = s.len().min(max);
+    while !s.is_char_boundary(n) {
+        n -= 1;
+    }
+    buf[..n].copy_from_slice(&s.as_bytes()[..n]);
+    buf[n..].fill(0);
+    n as u8
+}
+
+fn utf8_prefix(buf: &[u8], len: u8) -> &str {
+    let n = usize::from(len).min(buf.len());
+    core::str::from_utf8(&buf[..n]).unwrap_or("")
+}
+
 macro_rules! impl_message {
     ($($ty:ident => $topic:ident, $name:literal;)+) => {
         $(
@@ -578,6 +678,7 @@ impl_message! {
     ServoFeedback => ServoFeedback, "ServoFeedback.v1";
     BusStats => BusStats, "BusStats.v2";
     Heartbeat => Heartbeat, "Heartbeat.v1";
+    LogLine => Log, "LogLine.v1";
 }
 
 // Layout: the sizes are part of the wire contract between processes. A change here must bump
@@ -611,6 +712,7 @@ assert_layout! {
     ServoFeedback: size 504, align 8, last link;
     BusStats: size 192, align 8, last reserved;
     Heartbeat: size 40, align 8, last reserved;
+    LogLine: size 256, align 8, last text;
 }
 
 #[cfg(test)]
@@ -686,6 +788,26 @@ mod tests {
         assert_eq!(stamp.input_age_ns(1_500), Some(500));
         assert_eq!(stamp.input_age_ns(999), None);
         assert_eq!(Stamp::default().input_age_ns(5_000), None);
+    }
+
+    #[test]
+    fn log_lines_cut_their_text_at_a_character_boundary() {
+        let mut l = LogLine::default();
+        l.set_text("bus: servo 7 timeout");
+        l.set_target("hexapod_bus::shell");
+        assert_eq!(
+            (l.text(), l.target()),
+            ("bus: servo 7 timeout", "hexapod_bus::shell")
+        );
+        // 191 ASCII bytes then a 2-byte character: it does not fit and is left out whole.
+        let long = std::format!("{}é", "x".repeat(LOG_TEXT_BYTES - 1));
+        l.set_text(&long);
+        assert_eq!(l.text().len(), LOG_TEXT_BYTES - 1);
+        assert!(l.text().bytes().all(|b| b == b'x'));
+        l.set_text("short");
+        assert_eq!(l.text(), "short");
+        assert!(l.text[5..].iter().all(|&b| b == 0));
+        assert_eq!(l.level(), Ok(LogLevel::Info));
     }
 
     #[test]

@@ -32,6 +32,8 @@ pub mod suffix {
     pub const BUS_STATS: &str = "bus_stats";
     /// Suffix of the [`Heartbeat`](crate::Heartbeat) service.
     pub const HEARTBEAT: &str = "heartbeat";
+    /// Suffix of the [`LogLine`](crate::LogLine) service.
+    pub const LOG: &str = "log";
 }
 
 /// One publish-subscribe topic of the process graph; each has one message type.
@@ -49,17 +51,20 @@ pub enum Topic {
     BusStats,
     /// [`Heartbeat`](crate::Heartbeat), every process -> supervisor.
     Heartbeat,
+    /// [`LogLine`](crate::LogLine), every process -> web (the Foxglove `/log` channel, MCAP).
+    Log,
 }
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 6] = [
+    pub const ALL: [Topic; 7] = [
         Topic::TeleopCommand,
         Topic::FootTargets,
         Topic::JointTargets,
         Topic::ServoFeedback,
         Topic::BusStats,
         Topic::Heartbeat,
+        Topic::Log,
     ];
 
     /// The service name suffix, one of [`suffix`].
@@ -71,6 +76,7 @@ impl Topic {
             Topic::ServoFeedback => suffix::SERVO_FEEDBACK,
             Topic::BusStats => suffix::BUS_STATS,
             Topic::Heartbeat => suffix::HEARTBEAT,
+            Topic::Log => suffix::LOG,
         }
     }
 }

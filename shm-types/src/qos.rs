@@ -72,6 +72,17 @@ impl Topic {
                 max_nodes: 24,
                 ..CONTROL
             },
+            // As many publishers as heartbeats; a reader that drains a few times a second
+            // still sees a burst of lines (a full queue drops the oldest), and one that starts
+            // late (the web process starts last) gets each process's last start-up lines.
+            Topic::Log => PubSubQos {
+                history_size: 8,
+                subscriber_max_buffer_size: 128,
+                max_publishers: 16,
+                max_subscribers: 4,
+                max_nodes: 24,
+                ..CONTROL
+            },
         }
     }
 

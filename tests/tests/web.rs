@@ -183,8 +183,21 @@ fn recording_checks(path: &std::path::Path, bus_hz: f64) {
     let mut times: BTreeMap<String, Vec<u64>> = BTreeMap::new();
     let mut schemas: BTreeMap<String, String> = BTreeMap::new();
     let mut joint_seqs = Vec::new();
+    let mut log_names = std::collections::BTreeSet::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
+        if m.channel.topic == "/log" {
+            // foxglove.Log in protobuf: the process name is a length-prefixed string field.
+            for name in ["teleop", "gait", "ik", "bus", "servo-sim"] {
+                let field = m
+                    .data
+                    .windows(name.len() + 1)
+                    .any(|w| usize::from(w[0]) == name.len() && &w[1..] == name.as_bytes());
+                if field {
+                    log_names.insert(name);
+                }
+            }
+        }
         if let Some(s) = &m.channel.schema {
             schemas.insert(m.channel.topic.clone(), s.name.clone());
         }
@@ -238,6 +251,12 @@ fn recording_checks(path: &std::path::Path, bus_hz: f64) {
     assert!(
         bus > 0.5 * bus_hz && bus < 1.5 * bus_hz,
         "/bus_stats at {bus:.1} Hz, the bus cycles at {bus_hz:.1} Hz"
+    );
+    // Other processes' log lines reach /log through shared memory (their start-up lines
+    // from the topic's history, as the web process starts last).
+    assert!(
+        log_names.len() >= 3,
+        "/log has lines of only {log_names:?} of teleop, gait, ik, bus, servo-sim"
     );
     let summary = mcap::read::Summary::read(&bytes).unwrap().expect("summary");
     let att = mcap::read::attachment(&bytes, &summary.attachment_indexes[0]).unwrap();

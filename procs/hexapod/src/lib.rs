@@ -80,12 +80,19 @@ enum ProcCommand {
 
 /// The `hexapod` program: parses the command line and runs the subcommand.
 pub fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
+    use tracing_subscriber::layer::{Layer as _, SubscriberExt as _};
+    use tracing_subscriber::util::SubscriberInitExt as _;
+    // stderr as filtered by RUST_LOG (default info); and, once a process of the set has started,
+    // its lines at info and above to shared memory for the web view and recordings.
+    let stderr = tracing_subscriber::fmt::layer()
+        .with_writer(std::io::stderr)
+        .with_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
+        );
+    tracing_subscriber::registry()
+        .with(stderr)
+        .with(hexapod_node::log::ShmLogLayer)
         .init();
     let cli = Cli::parse();
     match cli.command {

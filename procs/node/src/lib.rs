@@ -27,7 +27,9 @@
 //!    ([`RealTime::OwnThread`]) on the process's own real-time thread;
 //! 6. the iceoryx2 node `hexapod/<instance>/<name>/<pid>` (iceoryx2's signal handling off:
 //!    the stop flag is the one signal handling);
-//! 7. the heartbeat publisher, beating `Starting`.
+//! 7. the heartbeat publisher, beating `Starting`;
+//! 8. the log forwarder ([`log`]): from here on the process's log lines at `info` and above
+//!    also go to `hexapod/<instance>/log` (the web process shows them on Foxglove's `/log`).
 //!
 //! # Loops
 //!
@@ -48,6 +50,7 @@
 pub mod args;
 pub mod clock;
 pub mod error;
+pub mod log;
 mod process;
 pub mod signals;
 pub mod supervised;

@@ -80,6 +80,7 @@ pub struct Process {
     beats: HeartbeatTx<Ipc>,
     stop: Stop,
     end_ns: Option<u64>,
+    log: Option<crate::log::Forwarder>,
     /// What the next heartbeats report.
     pub health: Health,
 }
@@ -121,6 +122,10 @@ impl Process {
         let node = ipc::create_node::<Ipc>(kind.name(), &instance, SignalHandlingMode::Disabled)?;
         let mut beats = HeartbeatTx::open(&node, &instance, kind)?;
         beats.beat(ProcessState::Starting, 0, 0);
+        let log = crate::log::forward(kind, &instance).unwrap_or_else(|e| {
+            tracing::warn!(error = %e, "log lines stay on stderr only (no shared-memory log)");
+            None
+        });
         tracing::info!(process = kind.name(), instance = %instance, config = %source, "starting");
         Ok(Process {
             kind,
@@ -132,6 +137,7 @@ impl Process {
             end_ns: args
                 .duration
                 .map(|d| start_ns.saturating_add(u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))),
+            log,
             health: Health::default(),
         })
     }
@@ -353,6 +359,9 @@ impl Process {
         self.beats
             .beat(ProcessState::Stopping, h.errors, h.input_time_ns);
         tracing::info!(process = self.kind.name(), errors = h.errors, "stopped");
+        if let Some(log) = self.log.take() {
+            log.stop();
+        }
     }
 }
 

@@ -20,7 +20,8 @@ use hexapod_node::{Flow, NodeArgs, NodeError, Process};
 use iceoryx2::port::subscriber::Subscriber;
 use shm_types::ipc::{self, Ipc};
 use shm_types::{
-    BusStats, FootTargets, JointTargets, Message, ProcessKind, ServoFeedback, TeleopCommand,
+    BusStats, FootTargets, JointTargets, LogLevel, LogLine, Message, ProcessKind, ServoFeedback,
+    TeleopCommand,
 };
 use tokio::sync::{broadcast, watch};
 
@@ -102,6 +103,33 @@ impl<M: Message> Topic<M> {
             }
         }
         errors
+    }
+}
+
+/// Every log line waiting (at most `LATEST_MAX_DRAIN`), oldest first; returns receive errors.
+fn drain_logs(rx: &Subscriber<Ipc, LogLine, ()>, mut f: impl FnMut(&LogLine)) -> u64 {
+    for _ in 0..ipc::LATEST_MAX_DRAIN {
+        match rx.receive() {
+            Ok(Some(sample)) => {
+                let line = *sample.payload();
+                drop(sample);
+                f(&line);
+            }
+            Ok(None) => return 0,
+            Err(_) => return 1,
+        }
+    }
+    0
+}
+
+/// The Foxglove level of a log line (an unknown code is `Unknown`).
+fn log_level(l: &LogLine) -> Level {
+    match l.level() {
+        Ok(LogLevel::Error) => Level::Error,
+        Ok(LogLevel::Warn) => Level::Warning,
+        Ok(LogLevel::Info) => Level::Info,
+        Ok(LogLevel::Debug | LogLevel::Trace) => Level::Debug,
+        Err(_) => Level::Unknown,
     }
 }
 
@@ -273,6 +301,8 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
     let mut joints = Topic::<JointTargets>::open(&p)?;
     let mut feedback = Topic::<ServoFeedback>::open(&p)?;
     let mut bus = Topic::<BusStats>::open(&p)?;
+    // Every process's log lines (many publishers, so no one sequence to check for gaps).
+    let logs = p.subscriber::<LogLine>()?;
 
     let frame_period_ns = 1_000_000_000 / u64::from(cfg.web.state_rate_hz.max(1));
     let mut next_frame = mono0;
@@ -311,6 +341,10 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
         receive_errors += feedback.drain(|f| {
             view.on_feedback(f);
             telemetry.on_feedback(f, &view.measured());
+        });
+        receive_errors += drain_logs(&logs, |l| {
+            let name = l.kind().map_or("?", |k| k.name());
+            telemetry.log_line(l.stamp.publish_time_ns, log_level(l), name, l);
         });
         receive_errors += bus.drain(|b| {
             view.on_bus(b);

@@ -13,7 +13,7 @@
 //! | `/foot_targets` | JSON `hexapod.FootTargets` | every sample |
 //! | `/bus_stats` | JSON `hexapod.BusStats` | every sample |
 //! | `/teleop_command` | JSON `hexapod.TeleopCommand` | every sample |
-//! | `/log` | `foxglove.Log`: what the web process observes (process states, teleop errors, bus faults) | on events |
+//! | `/log` | `foxglove.Log`: every process's log lines at `info` and above (from `hexapod/<instance>/log`; `name` the process, `file` the module, the message starts with the PID) and what the web process observes (process states, teleop errors, bus faults) | on events |
 //! | `/robot_description` | JSON `std_msgs/String` with the URDF | once, and to every WebSocket client that subscribes |
 //!
 //! Log times are the samples' publish stamps (CLOCK_MONOTONIC) mapped to the wall clock once
@@ -35,8 +35,8 @@ use foxglove::{Channel, Context, PartialMetadata, RawChannel, Schema};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde_json::json;
 use shm_types::{
-    BusStats, FootTargets, JointTargets, ServoFeedback, TeleopCommand, JOINTS_PER_LEG, LEGS,
-    NOT_AVAILABLE_US,
+    BusStats, FootTargets, JointTargets, LogLine, ServoFeedback, TeleopCommand, JOINTS_PER_LEG,
+    LEGS, NOT_AVAILABLE_US,
 };
 
 use hexapod_ik::urdf::{self, Origin};
@@ -696,15 +696,26 @@ impl Telemetry {
         self.teleop_command.log(&teleop_command_json(command), t);
     }
 
-    /// One `/log` line at `mono_ns`.
+    /// One `/log` line at `mono_ns`, observed by this process.
     pub fn log(&mut self, mono_ns: u64, level: Level, name: &str, message: String) {
+        self.log_entry(mono_ns, level, name, message, String::new());
+    }
+
+    /// One `/log` line of a process of the set (a shared-memory [`LogLine`]): its process
+    /// name as `name`, its `tracing` target as `file`.
+    pub fn log_line(&mut self, mono_ns: u64, level: Level, name: &str, line: &LogLine) {
+        let message = format!("[{}] {}", line.pid, line.text());
+        self.log_entry(mono_ns, level, name, message, line.target().to_owned());
+    }
+
+    fn log_entry(&mut self, mono_ns: u64, level: Level, name: &str, message: String, file: String) {
         let t = self.log_last.next(self.unix_ns(mono_ns));
         let line = Log {
             timestamp: Some(timestamp(t)),
             level: level as i32,
             message,
             name: name.to_owned(),
-            file: String::new(),
+            file,
             line: 0,
         };
         self.log

@@ -67,6 +67,15 @@ fn browser_checks(sys: &System) {
         Duration::from_secs(20),
     )
     .unwrap_or_else(|e| panic!("the page got no state: {e}; console: {:?}", b.errors));
+    // The state rate the page sees (configured 40 Hz; the issue asks for at least 30). Printed
+    // as measured; the bound is loose so that a loaded machine does not fail the test, and
+    // only catches a page fed far too slowly.
+    let frames = |b: &mut Browser| b.eval("window.hexapod.frames").unwrap().as_f64().unwrap();
+    let (f0, t0) = (frames(&mut b), Instant::now());
+    std::thread::sleep(Duration::from_secs(2));
+    let hz = (frames(&mut b) - f0) / t0.elapsed().as_secs_f64();
+    eprintln!("page state rate: {hz:.1} Hz");
+    assert!(hz >= 10.0, "the page gets state at {hz:.1} Hz");
     // The process table arrives from the supervisor.
     b.wait_for(
         "document.querySelectorAll('#procs tbody tr').length === 6",

@@ -19,6 +19,7 @@ use std::sync::OnceLock;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use iceoryx2::port::update_connections::UpdateConnections as _;
 use iceoryx2::prelude::SignalHandlingMode;
 use shm_types::ipc::{self, Ipc, StampedPublisher};
 use shm_types::{Instance, LogLevel, LogLine, ProcessKind, LOG_TEXT_BYTES};
@@ -191,7 +192,12 @@ fn run(rx: Receiver<LogLine>, mut publisher: StampedPublisher<Ipc, LogLine>) {
                 }
             }
             Err(RecvTimeoutError::Timeout) if STOP.load(Ordering::Relaxed) => return,
-            Err(RecvTimeoutError::Timeout) => {}
+            // iceoryx2 hands a new subscriber its history when the publisher next updates its
+            // connections: a process that has nothing to say for a while still delivers its
+            // start-up lines to a web process that starts after it.
+            Err(RecvTimeoutError::Timeout) => {
+                let _ = publisher.publisher.update_connections();
+            }
             Err(RecvTimeoutError::Disconnected) => return,
         }
     }

@@ -26,6 +26,11 @@ use crate::spline::{CubicSpline, SplineError};
 /// Number of calibration points (thesis: seven).
 pub const CALIBRATION_POINTS: usize = 7;
 
+/// The reference angles of the stored calibration, degrees: 45°, 90°, …, 315° (the usable
+/// range in equal steps). The extension registers 15..=21 hold the ADC value at each.
+pub const REFERENCE_DEG: [f64; CALIBRATION_POINTS] =
+    [45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0];
+
 /// One measured calibration point.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CalibrationPoint {
@@ -177,6 +182,28 @@ impl Calibration {
             hi: TAU,
             sign: 1.0,
         }
+    }
+
+    /// The calibration through the ADC values at the [`REFERENCE_DEG`] angles (the form the
+    /// firmware stores, registers 15..=21).
+    ///
+    /// # Errors
+    /// As [`Calibration::new`].
+    pub fn from_reference_adc(adc: [f64; CALIBRATION_POINTS]) -> Result<Self, CalibrationError> {
+        let mut points = [CalibrationPoint {
+            angle_rad: 0.0,
+            adc: 0.0,
+        }; CALIBRATION_POINTS];
+        for (j, p) in points.iter_mut().enumerate() {
+            p.angle_rad = REFERENCE_DEG[j] * PI / 180.0;
+            p.adc = adc[j];
+        }
+        Self::new(points)
+    }
+
+    /// The ADC values of this calibration at the [`REFERENCE_DEG`] angles.
+    pub fn reference_adc(&self) -> [f64; CALIBRATION_POINTS] {
+        REFERENCE_DEG.map(|d| self.angle_to_adc(d * PI / 180.0))
     }
 
     /// The spline through the calibration points.

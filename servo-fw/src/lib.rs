@@ -44,6 +44,10 @@
 //! | 11 | response delay | 1 | rw | 0..=255 × 10 µs |
 //! | 12 | measurement ratio | 1 | rw | 1..=255 position samples per current sample |
 //! | 13 | protocol version | 1 | read-only | 2 (1: the thesis protocol; such a servo has no register 13) |
+//! | 14 | temperature | 4 | read-only | f32 °C, last sample (NaN before one); extension, absent in a thesis servo |
+//! | 15..=21 | calibration points | 4 | rw, staged, persistent | f32 ADC counts at 45° + 45°·k (extension) |
+//! | 22 | calibration commit | 1 | rw | 1 apply and store the staged points (error 3 if not monotonic), 0 discard |
+//! | 23 | position ADC | 2 | read-only | raw potentiometer sample, counts (extension) |
 //!
 //! Details and diagrams: [`protocol`], [`registers`].
 //!
@@ -188,4 +192,4 @@ pub use profile::{Move, ProfileKind};
 pub use protocol::ErrorCode;
 pub use registers::{Baud, Register, RegisterValue, ResponseMode};
 pub use servo::{ConfigError, Counters, FirmwareConfig, Servo, Trip};
-pub use storage::{MemStorage, Persistent, Storage, StorageError};
+pub use storage::{CalibrationRecord, MemStorage, Persistent, Storage, StorageError};

@@ -14,9 +14,16 @@
 //! | 11 | response delay | 1 | rw | 0..=255 in steps of 10 µs (0..2.55 ms) |
 //! | 12 | measurement ratio | 1 | rw | 1..=255 position samples per current sample |
 //! | 13 | protocol version | 1 | read-only | 1 thesis protocol, 2 with sync write/read ([`crate::protocol::ProtocolVersion`]) |
+//! | 14 | temperature | 4 | read-only | f32 °C, the last temperature sample; NaN before the first |
+//! | 15..=21 | calibration point 0..=6 | 4 | rw, staged | f32 ADC counts at the reference angle 45° + 45°·k, 0..=65535 |
+//! | 22 | calibration commit | 1 | rw | write 1: apply the staged points and store them, 0: discard; reads 1 while staged points differ |
+//! | 23 | position ADC | 2 | read-only | the last potentiometer sample, ADC counts |
 //!
-//! Register 13 is this project's extension (docs/PROTOCOL.md): a servo of protocol version 1
-//! does not have it and answers a read of it with error 3, like any unknown register.
+//! Registers 13 to 23 are this project's extensions (docs/PROTOCOL.md): a servo without
+//! them (the thesis firmware) answers any access to them with error 3, like an unknown
+//! register. Registers 15..=21 are staged: writing them changes nothing until 1 is written to
+//! register 22, which builds the calibration spline through the seven points (error 3 and no
+//! change if it is not strictly monotonic) and keeps it in the EEPROM.
 //!
 //! A read or write must use the register's exact size as its length; anything else (wrong
 //! length, unknown register, a write to register 3, a value out of range) is rejected with
@@ -94,11 +101,34 @@ pub enum Register {
     MeasurementRatio = 12,
     /// 13: protocol version (read-only; this project's extension).
     ProtocolVersion = 13,
+    /// 14: temperature, °C (read-only; this project's extension).
+    Temperature = 14,
+    /// 15: calibration point 0 (45°), ADC counts, staged (extension).
+    Cal0 = 15,
+    /// 16: calibration point 1 (90°).
+    Cal1 = 16,
+    /// 17: calibration point 2 (135°).
+    Cal2 = 17,
+    /// 18: calibration point 3 (180°).
+    Cal3 = 18,
+    /// 19: calibration point 4 (225°).
+    Cal4 = 19,
+    /// 20: calibration point 5 (270°).
+    Cal5 = 20,
+    /// 21: calibration point 6 (315°).
+    Cal6 = 21,
+    /// 22: calibration commit (extension).
+    CalCommit = 22,
+    /// 23: position ADC, the raw potentiometer sample (read-only; extension).
+    PositionAdc = 23,
 }
+
+/// Register number of calibration point 0; point `k` is `CAL_FIRST + k`.
+pub const CAL_FIRST: u8 = 15;
 
 impl Register {
     /// Every register, in number order.
-    pub const ALL: [Self; 14] = [
+    pub const ALL: [Self; 24] = [
         Self::Id,
         Self::BaudRate,
         Self::ResponseMode,
@@ -113,6 +143,16 @@ impl Register {
         Self::ResponseDelay,
         Self::MeasurementRatio,
         Self::ProtocolVersion,
+        Self::Temperature,
+        Self::Cal0,
+        Self::Cal1,
+        Self::Cal2,
+        Self::Cal3,
+        Self::Cal4,
+        Self::Cal5,
+        Self::Cal6,
+        Self::CalCommit,
+        Self::PositionAdc,
     ];
 
     /// The register with this number, `None` if there is none.
@@ -132,6 +172,16 @@ impl Register {
             11 => Some(Self::ResponseDelay),
             12 => Some(Self::MeasurementRatio),
             13 => Some(Self::ProtocolVersion),
+            14 => Some(Self::Temperature),
+            15 => Some(Self::Cal0),
+            16 => Some(Self::Cal1),
+            17 => Some(Self::Cal2),
+            18 => Some(Self::Cal3),
+            19 => Some(Self::Cal4),
+            20 => Some(Self::Cal5),
+            21 => Some(Self::Cal6),
+            22 => Some(Self::CalCommit),
+            23 => Some(Self::PositionAdc),
             _ => None,
         }
     }
@@ -139,20 +189,47 @@ impl Register {
     /// Size of the register on the wire, in bytes.
     pub const fn size(self) -> u8 {
         match self {
-            Self::PresentPosition | Self::TargetPosition => 2,
-            Self::Kp | Self::Ki | Self::Kd | Self::Current => 4,
+            Self::PresentPosition | Self::TargetPosition | Self::PositionAdc => 2,
+            Self::Kp | Self::Ki | Self::Kd | Self::Current | Self::Temperature => 4,
+            Self::Cal0
+            | Self::Cal1
+            | Self::Cal2
+            | Self::Cal3
+            | Self::Cal4
+            | Self::Cal5
+            | Self::Cal6 => 4,
             _ => 1,
         }
     }
 
-    /// Whether the register can be written (all but registers 3 and 13).
+    /// Whether the register can be written (all but registers 3, 13, 14 and 23).
     pub const fn is_writable(self) -> bool {
-        !matches!(self, Self::PresentPosition | Self::ProtocolVersion)
+        !matches!(
+            self,
+            Self::PresentPosition | Self::ProtocolVersion | Self::Temperature | Self::PositionAdc
+        )
     }
 
-    /// Whether the register is kept across power cycles (ID and baud rate).
+    /// Whether the register is this project's extension (13 and up): a thesis servo does
+    /// not have it.
+    pub const fn is_extension(self) -> bool {
+        self as u8 >= Self::ProtocolVersion as u8
+    }
+
+    /// The calibration point (0..=6) of registers 15..=21.
+    pub const fn calibration_point(self) -> Option<u8> {
+        let n = self as u8;
+        if n >= CAL_FIRST && n < CAL_FIRST + 7 {
+            Some(n - CAL_FIRST)
+        } else {
+            None
+        }
+    }
+
+    /// Whether the register is kept across power cycles (ID and baud rate; the calibration
+    /// points once committed).
     pub const fn is_persistent(self) -> bool {
-        matches!(self, Self::Id | Self::BaudRate)
+        matches!(self, Self::Id | Self::BaudRate) || self.calibration_point().is_some()
     }
 }
 
@@ -295,6 +372,22 @@ pub enum RegisterValue {
     /// Register 13: protocol version, 1 or 2 ([`crate::protocol::ProtocolVersion`]); kept
     /// as the raw value so that a host can report a version it does not know.
     ProtocolVersion(u8),
+    /// Register 14: temperature, °C; `None` when the servo has no sample yet (NaN on the
+    /// wire; read-only).
+    Temperature(Option<f32>),
+    /// Registers 15..=21: calibration point `point` (0..=6, reference angle 45° + 45°·point),
+    /// ADC counts, finite, 0..=65535.
+    Calibration {
+        /// The point, 0..=6.
+        point: u8,
+        /// ADC counts at its reference angle.
+        adc: f32,
+    },
+    /// Register 22: write 1 apply and store the staged points, 0 discard them; reads 1
+    /// while staged points differ from the calibration in use.
+    CalCommit(u8),
+    /// Register 23: the last potentiometer sample, ADC counts (read-only).
+    PositionAdc(u16),
 }
 
 fn u8_of(data: &[u8]) -> u8 {
@@ -333,6 +426,18 @@ impl RegisterValue {
             Self::ResponseDelay(_) => Register::ResponseDelay,
             Self::MeasurementRatio(_) => Register::MeasurementRatio,
             Self::ProtocolVersion(_) => Register::ProtocolVersion,
+            Self::Temperature(_) => Register::Temperature,
+            Self::Calibration { point, .. } => match point {
+                0 => Register::Cal0,
+                1 => Register::Cal1,
+                2 => Register::Cal2,
+                3 => Register::Cal3,
+                4 => Register::Cal4,
+                5 => Register::Cal5,
+                _ => Register::Cal6,
+            },
+            Self::CalCommit(_) => Register::CalCommit,
+            Self::PositionAdc(_) => Register::PositionAdc,
         }
     }
 
@@ -349,6 +454,10 @@ impl RegisterValue {
             Self::MotorEnable(on) => Payload::from_u8(u8::from(on)),
             Self::Profile(p) => Payload::from_u8(p as u8),
             Self::Kp(v) | Self::Ki(v) | Self::Kd(v) | Self::Current(v) => Payload::from_f32(v),
+            Self::Temperature(t) => Payload::from_f32(t.unwrap_or(f32::NAN)),
+            Self::Calibration { adc, .. } => Payload::from_f32(adc),
+            Self::CalCommit(v) => Payload::from_u8(v),
+            Self::PositionAdc(v) => Payload::from_u16(v),
         }
     }
 
@@ -382,9 +491,24 @@ impl RegisterValue {
                 1 => ResponseMode::Always,
                 _ => return Err(out),
             }),
-            Register::PresentPosition | Register::ProtocolVersion => {
-                return Err(RegisterError::ReadOnly(reg))
-            }
+            Register::PresentPosition
+            | Register::ProtocolVersion
+            | Register::Temperature
+            | Register::PositionAdc => return Err(RegisterError::ReadOnly(reg)),
+            Register::Cal0
+            | Register::Cal1
+            | Register::Cal2
+            | Register::Cal3
+            | Register::Cal4
+            | Register::Cal5
+            | Register::Cal6 => Self::Calibration {
+                point: reg.calibration_point().unwrap_or(0),
+                adc: cal_adc(f32_of(data)).ok_or(out)?,
+            },
+            Register::CalCommit => match u8_of(data) {
+                v @ (0 | 1) => Self::CalCommit(v),
+                _ => return Err(out),
+            },
             Register::TargetPosition => match u16_of(data) {
                 t @ TARGET_MIN..=TARGET_MAX => Self::TargetPosition(t),
                 _ => return Err(out),
@@ -449,8 +573,31 @@ impl RegisterValue {
                 0 => return Err(out),
                 v => Self::ProtocolVersion(v),
             },
+            // NaN: no sample yet; an infinity is no temperature.
+            Register::Temperature => match f32_of(data) {
+                v if v.is_nan() => Self::Temperature(None),
+                v if v.is_infinite() => return Err(out),
+                v => Self::Temperature(Some(v)),
+            },
+            Register::Cal0
+            | Register::Cal1
+            | Register::Cal2
+            | Register::Cal3
+            | Register::Cal4
+            | Register::Cal5
+            | Register::Cal6 => Self::Calibration {
+                point: register.calibration_point().unwrap_or(0),
+                adc: cal_adc(f32_of(data)).ok_or(out)?,
+            },
+            Register::CalCommit => Self::CalCommit(u8_of(data)),
+            Register::PositionAdc => Self::PositionAdc(u16_of(data)),
         })
     }
+}
+
+/// A calibration point's ADC value if it is one (finite, 0..=65535).
+fn cal_adc(v: f32) -> Option<f32> {
+    (v.is_finite() && (0.0..=65535.0).contains(&v)).then_some(v)
 }
 
 fn check_len(register: Register, len: usize) -> Result<(), RegisterError> {
@@ -477,19 +624,41 @@ mod tests {
     #[test]
     fn sizes_and_access() {
         let sizes: std::vec::Vec<u8> = Register::ALL.iter().map(|r| r.size()).collect();
-        assert_eq!(sizes, [1, 1, 1, 2, 2, 1, 1, 4, 4, 4, 4, 1, 1, 1]);
+        assert_eq!(
+            sizes,
+            [1, 1, 1, 2, 2, 1, 1, 4, 4, 4, 4, 1, 1, 1, 4, 4, 4, 4, 4, 4, 4, 4, 1, 2]
+        );
         for (n, r) in Register::ALL.iter().enumerate() {
             assert_eq!(Register::from_u8(n as u8), Some(*r));
-            assert_eq!(r.is_writable(), !matches!(n, 3 | 13));
-            assert_eq!(r.is_persistent(), n < 2);
+            assert_eq!(r.is_writable(), !matches!(n, 3 | 13 | 14 | 23));
+            assert_eq!(r.is_persistent(), n < 2 || (15..=21).contains(&n));
+            assert_eq!(r.is_extension(), n >= 13);
         }
-        assert_eq!(Register::from_u8(14), None);
+        assert_eq!(Register::from_u8(24), None);
     }
 
     #[test]
     fn write_rules() {
         use RegisterError::*;
-        assert_eq!(w(14, &[0]), Err(UnknownRegister(14)));
+        assert_eq!(w(24, &[0]), Err(UnknownRegister(24)));
+        assert_eq!(
+            w(17, &1234.5f32.to_le_bytes()),
+            Ok(RegisterValue::Calibration {
+                point: 2,
+                adc: 1234.5
+            })
+        );
+        assert_eq!(
+            w(17, &(-1.0f32).to_le_bytes()),
+            Err(OutOfRange(Register::Cal2))
+        );
+        assert_eq!(w(22, &[1]), Ok(RegisterValue::CalCommit(1)));
+        assert_eq!(w(22, &[2]), Err(OutOfRange(Register::CalCommit)));
+        assert_eq!(w(23, &[0, 0]), Err(ReadOnly(Register::PositionAdc)));
+        assert_eq!(
+            w(14, &20.0f32.to_le_bytes()),
+            Err(ReadOnly(Register::Temperature))
+        );
         assert_eq!(w(13, &[2]), Err(ReadOnly(Register::ProtocolVersion)));
         assert_eq!(w(3, &[0, 0]), Err(ReadOnly(Register::PresentPosition)));
         assert_eq!(
@@ -557,6 +726,14 @@ mod tests {
             RegisterValue::ResponseDelay(20),
             RegisterValue::MeasurementRatio(50),
             RegisterValue::ProtocolVersion(2),
+            RegisterValue::Temperature(Some(41.5)),
+            RegisterValue::Temperature(None),
+            RegisterValue::Calibration {
+                point: 6,
+                adc: 3889.25,
+            },
+            RegisterValue::CalCommit(1),
+            RegisterValue::PositionAdc(2047),
         ];
         for v in values {
             let p = v.encode();

@@ -14,7 +14,7 @@
 
 use core::fmt;
 
-use crate::calibration::Calibration;
+use crate::calibration::{Calibration, CALIBRATION_POINTS};
 use crate::pid::{Pid, PidGains, T_CYCLE_S};
 use crate::profile::{Move, ProfileKind};
 use crate::protocol::{
@@ -26,7 +26,7 @@ use crate::registers::{
     counts_to_rad, rad_to_counts, Baud, Register, RegisterError, RegisterValue, ResponseMode,
     RESPONSE_DELAY_UNIT_US,
 };
-use crate::storage::{Persistent, Storage, StorageError};
+use crate::storage::{CalibrationRecord, Persistent, Storage, StorageError};
 
 /// Fixed parameters of the firmware (not registers): timing, electrical scales, limits, and
 /// the power-up values of the volatile registers. [`FirmwareConfig::default`] is the thesis's
@@ -55,8 +55,8 @@ pub struct FirmwareConfig {
     /// [`ProtocolVersion::Sync`] (the default): register 13 reads 2, sync write and sync
     /// read work. [`ProtocolVersion::Thesis`]: the firmware as it was before the extension,
     /// an "old servo": its receiver drops sync frames as impossible frames (counted in
-    /// [`ReceiverCounters::bad_access`], never answered, never busy), and register 13 is
-    /// unknown (a read of it is answered with error 3).
+    /// [`ReceiverCounters::bad_access`], never answered, never busy), and registers 13 and
+    /// 14 are unknown (a read of them is answered with error 3).
     pub protocol: ProtocolVersion,
     /// Shortest move duration T, µs.
     pub move_time_min_us: u32,
@@ -308,6 +308,8 @@ struct PendingBaud {
 pub struct Servo<S: Storage> {
     storage: S,
     calibration: Calibration,
+    /// Calibration points written to registers 15..=21, applied by a commit (register 22).
+    staged_calibration: [f32; CALIBRATION_POINTS],
     config: FirmwareConfig,
     persistent: Persistent,
     line_baud: Baud,
@@ -364,8 +366,24 @@ impl<S: Storage> Servo<S> {
             Err(_) => Persistent::FACTORY,
         };
         let motor_on = config.motor_enabled_at_power_up;
+        // A calibration committed earlier (registers 15..=22) wins over the built-in one.
+        let calibration = match storage.load_calibration() {
+            Ok(r) => match Calibration::from_reference_adc(r.adc.map(f64::from)) {
+                Ok(c) => c,
+                Err(_) => {
+                    counters.storage_errors += 1;
+                    calibration
+                }
+            },
+            Err(StorageError::Corrupt) => {
+                counters.storage_errors += 1;
+                calibration
+            }
+            Err(_) => calibration,
+        };
         Ok(Self {
             storage,
+            staged_calibration: calibration.reference_adc().map(|v| v as f32),
             calibration,
             persistent,
             line_baud: persistent.baud,
@@ -656,6 +674,28 @@ impl<S: Storage> Servo<S> {
             Register::ResponseDelay => RegisterValue::ResponseDelay(self.response_delay),
             Register::MeasurementRatio => RegisterValue::MeasurementRatio(self.measurement_ratio),
             Register::ProtocolVersion => RegisterValue::ProtocolVersion(self.config.protocol as u8),
+            Register::Temperature => RegisterValue::Temperature(self.last_temperature_c),
+            Register::Cal0
+            | Register::Cal1
+            | Register::Cal2
+            | Register::Cal3
+            | Register::Cal4
+            | Register::Cal5
+            | Register::Cal6 => {
+                let point = register.calibration_point().unwrap_or(0);
+                RegisterValue::Calibration {
+                    point,
+                    adc: self
+                        .staged_calibration
+                        .get(usize::from(point))
+                        .copied()
+                        .unwrap_or(0.0),
+                }
+            }
+            Register::CalCommit => RegisterValue::CalCommit(u8::from(
+                self.staged_calibration != self.active_reference_adc(),
+            )),
+            Register::PositionAdc => RegisterValue::PositionAdc(self.last_adc.unwrap_or(0)),
         }
     }
 
@@ -791,7 +831,7 @@ impl<S: Storage> Servo<S> {
         }
         self.counters.sync_writes += 1;
         self.busy_until_us = now_us.saturating_add(u64::from(self.config.busy_sync_us));
-        match RegisterValue::decode_write(register, data.as_slice()) {
+        match self.decode_write(register, data.as_slice()) {
             Ok(value) => self.apply(value, now_us, false),
             Err(_) => self.counters.rejected += 1,
         }
@@ -856,7 +896,7 @@ impl<S: Storage> Servo<S> {
         let (result, answer) = match request.op {
             Operation::Read { len } => (self.read(request.register, len), true),
             Operation::Write(data) => {
-                let result = RegisterValue::decode_write(request.register, data.as_slice());
+                let result = self.decode_write(request.register, data.as_slice());
                 let will_answer = !broadcast
                     && match result {
                         // The mode in force after the write decides, so writing 1 to
@@ -893,7 +933,7 @@ impl<S: Storage> Servo<S> {
 
     fn read(&self, register: u8, len: u8) -> Result<Payload, RegisterError> {
         let reg = Register::from_u8(register)
-            .filter(|r| *r != Register::ProtocolVersion || self.config.protocol.has_sync())
+            .filter(|r| !r.is_extension() || self.config.protocol.has_sync())
             .ok_or(RegisterError::UnknownRegister(register))?;
         if len != reg.size() {
             return Err(RegisterError::WrongLength {
@@ -925,7 +965,32 @@ impl<S: Storage> Servo<S> {
                 }
             }
             RegisterValue::ResponseMode(m) => self.response_mode = m,
-            RegisterValue::PresentPosition(_) | RegisterValue::ProtocolVersion(_) => {}
+            RegisterValue::PresentPosition(_)
+            | RegisterValue::ProtocolVersion(_)
+            | RegisterValue::Temperature(_)
+            | RegisterValue::PositionAdc(_) => {}
+            RegisterValue::Calibration { point, adc } => {
+                if let Some(v) = self.staged_calibration.get_mut(usize::from(point)) {
+                    *v = adc;
+                }
+            }
+            RegisterValue::CalCommit(0) => {
+                self.staged_calibration = self.active_reference_adc();
+            }
+            RegisterValue::CalCommit(_) => {
+                // Checked by `decode_write` before it was applied.
+                if let Ok(c) = self.staged_spline() {
+                    self.calibration = c;
+                    let record = CalibrationRecord {
+                        adc: self.staged_calibration,
+                    };
+                    // What registers 15..=21 read from now on (equal up to rounding).
+                    self.staged_calibration = self.active_reference_adc();
+                    if self.storage.store_calibration(&record).is_err() {
+                        self.counters.storage_errors += 1;
+                    }
+                }
+            }
             RegisterValue::TargetPosition(t) => self.set_target(t, now_us),
             RegisterValue::MotorEnable(true) => {
                 if !self.motor_on || self.trip.is_some() {
@@ -959,6 +1024,30 @@ impl<S: Storage> Servo<S> {
                 self.steps_until_current = self.steps_until_current.min(r.saturating_sub(1));
             }
         }
+    }
+
+    fn active_reference_adc(&self) -> [f32; CALIBRATION_POINTS] {
+        self.calibration.reference_adc().map(|v| v as f32)
+    }
+
+    fn staged_spline(&self) -> Result<Calibration, crate::CalibrationError> {
+        Calibration::from_reference_adc(self.staged_calibration.map(f64::from))
+    }
+
+    /// A write's value as the firmware takes it: the register file's rules
+    /// ([`RegisterValue::decode_write`]), the extensions unknown to a thesis servo, and a
+    /// calibration commit only when the staged points make a monotonic spline.
+    fn decode_write(&self, register: u8, data: &[u8]) -> Result<RegisterValue, RegisterError> {
+        if let Some(r) = Register::from_u8(register) {
+            if r.is_extension() && !self.config.protocol.has_sync() {
+                return Err(RegisterError::UnknownRegister(register));
+            }
+        }
+        let v = RegisterValue::decode_write(register, data)?;
+        if v == RegisterValue::CalCommit(1) && self.staged_spline().is_err() {
+            return Err(RegisterError::OutOfRange(Register::CalCommit));
+        }
+        Ok(v)
     }
 
     fn persist(&mut self) {

@@ -10,6 +10,11 @@
 //! | ID | baud code | CRC lo | CRC hi |     CRC-16/UMTS over the first two bytes
 //! +----+-----------+--------+--------+
 //! ```
+//!
+//! The calibration (extension registers 15..=21, issue 12) is a second record,
+//! [`CalibrationRecord`]: seven f32 ADC values at the reference angles and a CRC, 30 bytes.
+//! A medium without one (an EEPROM written by older firmware) reads as empty, and the servo
+//! keeps the calibration it was built with.
 
 use core::fmt;
 
@@ -102,6 +107,52 @@ impl fmt::Display for StorageError {
 
 impl core::error::Error for StorageError {}
 
+/// The stored calibration: ADC counts at the seven reference angles
+/// (`calibration::REFERENCE_DEG`), little-endian f32 each, then CRC-16/UMTS over them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalibrationRecord {
+    /// ADC counts at 45°, 90°, …, 315°.
+    pub adc: [f32; 7],
+}
+
+impl CalibrationRecord {
+    /// Length of the encoded record, bytes.
+    pub const ENCODED_LEN: usize = 30;
+
+    /// The 30-byte record.
+    pub fn encode(&self) -> [u8; Self::ENCODED_LEN] {
+        let mut out = [0u8; Self::ENCODED_LEN];
+        for (k, v) in self.adc.iter().enumerate() {
+            out[4 * k..4 * k + 4].copy_from_slice(&v.to_le_bytes());
+        }
+        let [lo, hi] = crc16(&out[..28]).to_le_bytes();
+        out[28] = lo;
+        out[29] = hi;
+        out
+    }
+
+    /// Decodes a record written by [`CalibrationRecord::encode`].
+    ///
+    /// # Errors
+    /// [`StorageError::Corrupt`] for a short record, a wrong CRC or a non-finite value.
+    pub fn decode(record: &[u8]) -> Result<Self, StorageError> {
+        let r = record
+            .get(..Self::ENCODED_LEN)
+            .ok_or(StorageError::Corrupt)?;
+        if crc16(&r[..28]) != u16::from_le_bytes([r[28], r[29]]) {
+            return Err(StorageError::Corrupt);
+        }
+        let mut adc = [0f32; 7];
+        for (k, v) in adc.iter_mut().enumerate() {
+            *v = f32::from_le_bytes([r[4 * k], r[4 * k + 1], r[4 * k + 2], r[4 * k + 3]]);
+            if !v.is_finite() {
+                return Err(StorageError::Corrupt);
+            }
+        }
+        Ok(Self { adc })
+    }
+}
+
 /// Where the persistent settings live.
 pub trait Storage {
     /// Reads the settings. The firmware falls back to [`Persistent::FACTORY`] on an error.
@@ -115,6 +166,23 @@ pub trait Storage {
     /// # Errors
     /// [`StorageError::WriteFailed`].
     fn store(&mut self, settings: &Persistent) -> Result<(), StorageError>;
+
+    /// Reads the stored calibration (registers 15..=21 as last committed). A medium that has
+    /// none (the default) reads as empty.
+    ///
+    /// # Errors
+    /// [`StorageError::Empty`], [`StorageError::Corrupt`].
+    fn load_calibration(&self) -> Result<CalibrationRecord, StorageError> {
+        Err(StorageError::Empty)
+    }
+
+    /// Stores the calibration (a commit, register 22). The default medium cannot.
+    ///
+    /// # Errors
+    /// [`StorageError::WriteFailed`].
+    fn store_calibration(&mut self, _record: &CalibrationRecord) -> Result<(), StorageError> {
+        Err(StorageError::WriteFailed)
+    }
 }
 
 /// In-memory storage (no_std), for tests and the simulator. It keeps the encoded record, so
@@ -122,6 +190,7 @@ pub trait Storage {
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct MemStorage {
     record: Option<[u8; Persistent::ENCODED_LEN]>,
+    calibration: Option<[u8; CalibrationRecord::ENCODED_LEN]>,
     fail_writes: bool,
     writes: u32,
 }
@@ -131,6 +200,7 @@ impl MemStorage {
     pub const fn new() -> Self {
         Self {
             record: None,
+            calibration: None,
             fail_writes: false,
             writes: 0,
         }
@@ -140,6 +210,7 @@ impl MemStorage {
     pub fn with(settings: Persistent) -> Self {
         Self {
             record: Some(settings.encode()),
+            calibration: None,
             fail_writes: false,
             writes: 0,
         }
@@ -149,6 +220,7 @@ impl MemStorage {
     pub const fn with_raw(record: [u8; Persistent::ENCODED_LEN]) -> Self {
         Self {
             record: Some(record),
+            calibration: None,
             fail_writes: false,
             writes: 0,
         }
@@ -186,6 +258,22 @@ impl Storage for MemStorage {
         self.writes += 1;
         Ok(())
     }
+
+    fn load_calibration(&self) -> Result<CalibrationRecord, StorageError> {
+        match &self.calibration {
+            None => Err(StorageError::Empty),
+            Some(r) => CalibrationRecord::decode(r),
+        }
+    }
+
+    fn store_calibration(&mut self, record: &CalibrationRecord) -> Result<(), StorageError> {
+        if self.fail_writes {
+            return Err(StorageError::WriteFailed);
+        }
+        self.calibration = Some(record.encode());
+        self.writes += 1;
+        Ok(())
+    }
 }
 
 impl<S: Storage + ?Sized> Storage for &mut S {
@@ -195,6 +283,14 @@ impl<S: Storage + ?Sized> Storage for &mut S {
 
     fn store(&mut self, settings: &Persistent) -> Result<(), StorageError> {
         (**self).store(settings)
+    }
+
+    fn load_calibration(&self) -> Result<CalibrationRecord, StorageError> {
+        (**self).load_calibration()
+    }
+
+    fn store_calibration(&mut self, record: &CalibrationRecord) -> Result<(), StorageError> {
+        (**self).store_calibration(record)
     }
 }
 

@@ -1149,3 +1149,108 @@ fn invalid_sync_frames_are_rejected_whole() {
         RegisterValue::TargetPosition(20_000)
     );
 }
+
+/// Registers 15..=22 (issue 12): calibration points are staged, a commit builds the spline
+/// through them, stores it, and a new power-up uses it; a non-monotonic commit is refused
+/// with error 3 and changes nothing; a thesis servo does not have the registers.
+#[test]
+fn calibration_points_are_staged_committed_and_stored() {
+    let mut rig = Rig::new();
+    let nominal = Calibration::nominal().reference_adc();
+    let read_value = |rig: &mut Rig, reg: Register| {
+        rig.send(read(reg));
+        let (_, r) = rig.response_within(3_000).expect("answer");
+        rig.t += 3_000;
+        (
+            r.error,
+            RegisterValue::decode_read(reg, r.data.as_slice()).ok(),
+        )
+    };
+    // Point 3 reads the calibration in use; nothing is staged.
+    let (_, v) = read_value(&mut rig, Register::Cal3);
+    assert_eq!(
+        v,
+        Some(RegisterValue::Calibration {
+            point: 3,
+            adc: nominal[3] as f32
+        })
+    );
+    assert_eq!(
+        read_value(&mut rig, Register::CalCommit).1,
+        Some(RegisterValue::CalCommit(0))
+    );
+    // Stage a calibration 50 counts higher everywhere (a shifted track).
+    for k in 0..7u8 {
+        rig.send(write(
+            Register::from_u8(15 + k).unwrap(),
+            RegisterValue::Calibration {
+                point: k,
+                adc: nominal[usize::from(k)] as f32 + 50.0,
+            },
+        ));
+        rig.t += 3_000;
+    }
+    assert_eq!(
+        read_value(&mut rig, Register::CalCommit).1,
+        Some(RegisterValue::CalCommit(1))
+    );
+    // Not in use yet: at ADC 2048 the servo still reports the nominal angle.
+    let nominal_pos = rig.servo.present_position();
+    rig.send(write(Register::CalCommit, RegisterValue::CalCommit(1)));
+    rig.t += 3_000;
+    rig.step(2048);
+    assert!(rig.servo.present_position() < nominal_pos, "shifted track");
+    assert_eq!(
+        read_value(&mut rig, Register::CalCommit).1,
+        Some(RegisterValue::CalCommit(0))
+    );
+    assert_eq!(
+        read_value(&mut rig, Register::PositionAdc).1,
+        Some(RegisterValue::PositionAdc(2048))
+    );
+    // A new power-up with the same EEPROM uses the stored calibration.
+    let storage = rig.servo.storage().clone();
+    let stored = storage.load_calibration().unwrap();
+    assert!((f64::from(stored.adc[0]) - (nominal[0] + 50.0)).abs() < 0.01);
+    let again = Servo::new(storage, Calibration::nominal(), FirmwareConfig::default()).unwrap();
+    assert_eq!(
+        again.calibration().reference_adc().map(|v| v.round()),
+        nominal.map(|v| (v + 50.0).round())
+    );
+    // A falling point in the middle: the commit is refused, nothing changes.
+    let before = rig.servo.calibration().reference_adc();
+    rig.send(Request::write(
+        ID,
+        Register::ResponseMode as u8,
+        Payload::from_u8(1),
+    ));
+    rig.response_within(3_000).unwrap();
+    rig.t += 3_000;
+    rig.send(write(
+        Register::Cal3,
+        RegisterValue::Calibration {
+            point: 3,
+            adc: 10.0,
+        },
+    ));
+    rig.response_within(3_000).unwrap();
+    rig.t += 3_000;
+    rig.send(write(Register::CalCommit, RegisterValue::CalCommit(1)));
+    let (_, r) = rig.response_within(3_000).unwrap();
+    assert_eq!(r.error, ErrorCode::InvalidRequest);
+    assert_eq!(rig.servo.calibration().reference_adc(), before);
+    // A thesis servo has none of the extension registers.
+    let mut old = Rig::with(
+        FirmwareConfig {
+            protocol: ProtocolVersion::Thesis,
+            ..FirmwareConfig::default()
+        },
+        MemStorage::with(Persistent {
+            id: ID,
+            baud: Baud::B1M,
+        }),
+    );
+    for reg in [Register::Temperature, Register::Cal0, Register::PositionAdc] {
+        assert_eq!(read_value(&mut old, reg).0, ErrorCode::InvalidRequest);
+    }
+}

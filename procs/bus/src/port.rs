@@ -2,6 +2,12 @@
 //! through the `serialport` crate (baud, 8N1, raw, no flow control, exclusive) and read and
 //! written through its file descriptor with rustix; and [`RealIo`], the bus loop's line and
 //! clock in a process.
+//!
+//! **One owner at a time.** [`SerialLine::open`] holds the device with TIOCEXCL (other opens
+//! fail with EBUSY, except for root) and an exclusive `flock` (serialport takes both; the lock
+//! also stops root), so the bus
+//! and the servo set-up tools (`hexapod servo ...`, which open the line through this same
+//! function) refuse a line the other holds: [`PortError::InUse`].
 
 use std::fs::File;
 use std::io;
@@ -21,7 +27,7 @@ use crate::bus_loop::BusIo;
 #[derive(Debug)]
 pub struct SerialLine {
     // Keeps the device configured and exclusively owned while the line is open.
-    _config: serialport::TTYPort,
+    config: serialport::TTYPort,
     file: File,
 }
 
@@ -33,6 +39,8 @@ pub enum PortError {
     Configure(serialport::Error),
     /// The device could not be opened for I/O.
     Open(io::Error),
+    /// Another process holds the line (a running bus, or a servo tool).
+    InUse,
     /// The kernel's RS485 mode could not be switched on (`echo = "rs485"` on a device whose
     /// driver has no RS485 support, such as a pseudo-terminal or most USB adapters).
     Rs485(io::Error),
@@ -43,6 +51,10 @@ impl std::fmt::Display for PortError {
         match self {
             PortError::Configure(e) => write!(f, "cannot configure the serial port: {e}"),
             PortError::Open(e) => write!(f, "cannot open the serial port: {e}"),
+            PortError::InUse => f.write_str(
+                "the serial port is in use by another process (a running bus? stop it with \
+                 `hexapod stop`, or use the bus's own tools)",
+            ),
             PortError::Rs485(e) => write!(
                 f,
                 "cannot switch the serial port to RS485 mode (bus.echo = \"rs485\"): {e}; \
@@ -68,7 +80,11 @@ impl SerialLine {
             .flow_control(serialport::FlowControl::None)
             .timeout(Duration::from_millis(1))
             .open_native()
-            .map_err(PortError::Configure)?;
+            .map_err(|e| match e.kind() {
+                // serialport's kind for EBUSY (TIOCEXCL) and for a held flock.
+                serialport::ErrorKind::NoDevice => PortError::InUse,
+                _ => PortError::Configure(e),
+            })?;
         // Discard whatever was waiting from before we opened the line.
         let _ = config.clear(serialport::ClearBuffer::All);
         // serialport holds the device exclusively (TIOCEXCL): lift it for our own second
@@ -80,10 +96,20 @@ impl SerialLine {
             .open(path)
             .map_err(PortError::Open)?;
         config.set_exclusive(true).map_err(PortError::Configure)?;
-        Ok(SerialLine {
-            _config: config,
-            file,
-        })
+        Ok(SerialLine { config, file })
+    }
+
+    /// Changes the line speed (after a baud-rate write to the servos), and discards what
+    /// was received at the old speed.
+    ///
+    /// # Errors
+    /// [`PortError::Configure`].
+    pub fn set_baud(&mut self, baud: u32) -> Result<(), PortError> {
+        self.config
+            .set_baud_rate(baud)
+            .map_err(PortError::Configure)?;
+        let _ = self.config.clear(serialport::ClearBuffer::Input);
+        Ok(())
     }
 }
 

@@ -52,9 +52,10 @@ enum Command {
     Proc(ProcCommand),
     /// The PC remote: drive the robot from a terminal (mouse and keys) or from a script.
     Remote(hexapod_teleop::remote::RemoteArgs),
-    /// Offline tools for one servo: step response, calibration spline.
+    /// Servo tools: set-up over a serial line (scan, info, get, set, set-id, set-baud, move,
+    /// monitor, assign-ids) and offline (step response, calibration spline).
     #[command(subcommand)]
-    Servo(hexapod_servo_sim::cli::ServoCommand),
+    Servo(hexapod_servo_tools::cli::ServoCommand),
     /// Bus trace tools: check a recorded trace against the CRCs and timing rules; record one
     /// from a teleop input log in virtual time.
     #[command(subcommand)]
@@ -109,7 +110,7 @@ pub fn main() -> ExitCode {
         Some(Command::Proc(ProcCommand::ServoSim(args))) => {
             hexapod_servo_sim::cli::run_servo_sim(args)
         }
-        Some(Command::Servo(cmd)) => hexapod_servo_sim::cli::run_servo(cmd),
+        Some(Command::Servo(cmd)) => hexapod_servo_tools::cli::run(cmd),
         Some(Command::Proc(ProcCommand::Bus(args))) => args.run(),
         Some(Command::Trace(cmd)) => cmd.run(),
         Some(Command::Proc(ProcCommand::Teleop(args))) => hexapod_teleop::cli::run_teleop(args),

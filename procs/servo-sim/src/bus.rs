@@ -175,6 +175,22 @@ fn baud_of(bits_per_second: u32) -> Option<Baud> {
         .find(|b| b.bits_per_second() == bits_per_second)
 }
 
+/// Seed mix of the calibration-error stream ([`SimConfig::calibration_error_deg`]).
+const CALIBRATION_STREAM: u64 = 0xCA11_B4A7_E000_0001;
+
+/// The potentiometer of servo `index` of `config`: its override or the one drawn from the
+/// seed, exactly as [`BusSim::new`] builds it. This is the simulator's truth: the true angle
+/// of an ADC reading is [`Potentiometer::angle_of_adc`] of it (`hexapod servo calibrate
+/// --truth-from-sim`).
+pub fn potentiometer_of(config: &SimConfig, index: usize) -> Potentiometer {
+    let mut rng = SplitMix64::for_servo(config.seed, index);
+    let drawn = Potentiometer::drawn(&mut rng);
+    config
+        .override_of(index)
+        .and_then(|o| o.potentiometer)
+        .unwrap_or(drawn)
+}
+
 impl BusSim {
     /// Builds the bus: servo `i` gets ID `first_id + i`, the configured baud rate in its
     /// EEPROM, a potentiometer drawn from the seed (or its override) with the calibration
@@ -195,12 +211,22 @@ impl BusSim {
             let drawn = Potentiometer::drawn(&mut rng);
             let phase = rng.below(T_CYCLE_US);
             let o = config.override_of(i);
+            // A stream of its own, so the other draws stay as they were.
+            let mut cal_rng = SplitMix64::for_servo(config.seed ^ CALIBRATION_STREAM, i);
+            let calibration_error_deg = core::array::from_fn(|_| {
+                if config.calibration_error_deg > 0.0 {
+                    config.calibration_error_deg * cal_rng.symmetric()
+                } else {
+                    0.0
+                }
+            });
             let spec = UnitSpec {
                 id: config.first_id + i as u8,
                 baud,
                 motor: config.motor,
                 load: o.and_then(|o| o.load).unwrap_or(config.load),
                 pot: o.and_then(|o| o.potentiometer).unwrap_or(drawn),
+                calibration_error_deg,
                 start_angle_deg: o
                     .and_then(|o| o.start_angle_deg)
                     .unwrap_or(config.start_angle_deg),

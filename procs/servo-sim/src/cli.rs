@@ -49,6 +49,10 @@ pub struct SimArgs {
     /// Plant model file: `[motor]`, `[load]`, `[[servo]]` overrides (see the crate docs).
     #[arg(long)]
     pub plant: Option<PathBuf>,
+    /// Error of each servo's factory calibration points, ±degrees, drawn from the seed
+    /// (default 0: calibrated exactly); `hexapod servo calibrate` corrects it.
+    #[arg(long)]
+    pub calibration_error_deg: Option<f64>,
     /// The arguments every process takes.
     #[command(flatten)]
     pub node: hexapod_node::NodeArgs,
@@ -148,6 +152,9 @@ pub fn sim_config(
     }
     if let Some(s) = args.seed {
         cfg.seed = s;
+    }
+    if let Some(e) = args.calibration_error_deg {
+        cfg.calibration_error_deg = e;
     }
     cfg.validate().map_err(|e: ConfigError| e.to_string())?;
     let link = args.link.clone().unwrap_or_else(|| ss.link_path.clone());
@@ -476,6 +483,7 @@ mod tests {
             baud: None,
             seed: None,
             plant: Some(plant),
+            calibration_error_deg: None,
             node: hexapod_node::NodeArgs::default(),
         };
         let (project, _) = rt_config::Config::resolve(Some(&project)).unwrap();

@@ -11,6 +11,7 @@
 //! seed = 1               # seed of the per-servo potentiometer and loop phase variation
 //! start_angle_deg = 180.0
 //! protocol = 2           # servo protocol version: 2 with sync write/read, 1 an old servo
+//! calibration_error_deg = 0.0  # error of each servo's factory calibration points (seeded)
 //!
 //! [motor]                # overrides of MotorParams::rds3225(), see plant.rs
 //! supply_v = 6.0
@@ -76,6 +77,10 @@ pub struct SimConfig {
     /// with sync write and sync read; 1, an old servo that has neither (it drops sync
     /// frames as invalid and answers a read of register 13 with error 3).
     pub protocol: u8,
+    /// Largest error of the angles each servo's factory calibration was measured at,
+    /// degrees (0: calibrated exactly). Each of the seven points of each servo gets its own
+    /// error, uniform in ±this, drawn from the seed: what `hexapod servo calibrate` corrects.
+    pub calibration_error_deg: f64,
     /// Per-servo overrides.
     #[serde(rename = "servo")]
     pub overrides: Vec<ServoOverride>,
@@ -95,6 +100,7 @@ impl Default for SimConfig {
             motor: MotorParams::rds3225(),
             load: LoadTorque::default(),
             protocol: ProtocolVersion::Sync as u8,
+            calibration_error_deg: 0.0,
             overrides: Vec::new(),
             storage_dir: None,
         }
@@ -237,6 +243,14 @@ impl SimConfig {
                 reason: "must be 1 (thesis) or 2 (sync)".into(),
             });
         }
+        if !(self.calibration_error_deg.is_finite()
+            && (0.0..=10.0).contains(&self.calibration_error_deg))
+        {
+            return Err(ConfigError::Invalid {
+                key: "calibration_error_deg".into(),
+                reason: "must be 0..=10 degrees".into(),
+            });
+        }
         self.motor.validate().map_err(|e| invalid("motor.", e))?;
         self.load.validate().map_err(|e| invalid("load.", e))?;
         for (k, o) in self.overrides.iter().enumerate() {
@@ -301,6 +315,7 @@ impl SimConfig {
 /// ```toml
 /// start_angle_deg = 180.0
 /// protocol = 2       # firmware protocol version of every servo (1: old servos)
+/// calibration_error_deg = 3.0  # seeded errors of the factory calibrations (± degrees)
 /// [motor]            # MotorParams fields
 /// resistance_ohm = 2.0
 /// [load]             # LoadTorque fields, every servo
@@ -321,6 +336,8 @@ pub struct PlantFile {
     pub load: Option<LoadTorque>,
     /// Firmware protocol version of every servo ([`SimConfig::protocol`]).
     pub protocol: Option<u8>,
+    /// Calibration error of every servo ([`SimConfig::calibration_error_deg`]).
+    pub calibration_error_deg: Option<f64>,
     /// Per-servo overrides.
     #[serde(rename = "servo")]
     pub overrides: Vec<ServoOverride>,
@@ -364,6 +381,9 @@ impl PlantFile {
         }
         if let Some(v) = self.protocol {
             cfg.protocol = v;
+        }
+        if let Some(e) = self.calibration_error_deg {
+            cfg.calibration_error_deg = e;
         }
         if !self.overrides.is_empty() {
             cfg.overrides = self.overrides.clone();

@@ -547,6 +547,22 @@ impl Potentiometer {
         a.round().clamp(0.0, f64::from(ADC_MAX)) as u16
     }
 
+    /// The true output angle, degrees, at which the track gives the (fractional) ADC value
+    /// `adc`: the inverse of [`Potentiometer::analog`] by bisection over 0..360°.
+    pub fn angle_of_adc(&self, adc: f64) -> f64 {
+        let (mut lo, mut hi) = (0.0f64, 360.0f64);
+        let rising = self.analog(hi) > self.analog(lo);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if (self.analog(mid) < adc) == rising {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        0.5 * (lo + hi)
+    }
+
     /// The seven calibration points the thesis's procedure (2.4.4) would measure: the servo is
     /// moved to seven true angles, 45°, 90°, …, 315° (the usable range in equal steps), measured
     /// with an external protractor, and the ADC code read at each. Returns `(x_j in rad, c_j)`.

@@ -181,6 +181,7 @@ pub fn simulate_step(spec: &StepSpec) -> Result<StepResponse, StepError> {
         motor: spec.motor,
         load: spec.load,
         pot: spec.pot,
+        calibration_error_deg: [0.0; 7],
         start_angle_deg: spec.from_deg,
         firmware: FirmwareConfig::default(),
         eeprom_file: None,

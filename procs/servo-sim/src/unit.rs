@@ -94,6 +94,9 @@ pub struct UnitSpec {
     pub load: LoadTorque,
     /// Potentiometer characteristic (the calibration is measured from it).
     pub pot: Potentiometer,
+    /// Error of the angle each of the seven factory calibration points was measured at,
+    /// degrees (0: exact).
+    pub calibration_error_deg: [f64; 7],
     /// Start angle, degrees.
     pub start_angle_deg: f64,
     /// Firmware configuration (the supply voltage is taken from `motor`).
@@ -125,7 +128,16 @@ impl SimServo {
     pub fn new(spec: &UnitSpec) -> Result<Self, UnitError> {
         spec.pot.validate()?;
         let plant = Plant::new(spec.motor, spec.load, spec.start_angle_deg)?;
-        let calibration = measured_calibration(&spec.pot).map_err(UnitError::Calibration)?;
+        let calibration = if spec.calibration_error_deg.iter().all(|e| *e == 0.0) {
+            measured_calibration(&spec.pot)
+        } else {
+            let pts = spec.pot.calibration_points();
+            Calibration::new(core::array::from_fn(|j| CalibrationPoint {
+                angle_rad: pts[j].0 + spec.calibration_error_deg[j].to_radians(),
+                adc: pts[j].1,
+            }))
+        }
+        .map_err(UnitError::Calibration)?;
         let initial = Persistent {
             id: spec.id,
             baud: spec.baud,

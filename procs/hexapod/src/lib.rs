@@ -53,7 +53,7 @@ enum Command {
     /// The PC remote: drive the robot from a terminal (mouse and keys) or from a script.
     Remote(hexapod_teleop::remote::RemoteArgs),
     /// Servo tools: set-up over a serial line (scan, info, get, set, set-id, set-baud, move,
-    /// monitor, assign-ids) and offline (step response, calibration spline).
+    /// monitor, assign-ids, calibrate) and offline (step response, calibration spline).
     #[command(subcommand)]
     Servo(hexapod_servo_tools::cli::ServoCommand),
     /// Bus trace tools: check a recorded trace against the CRCs and timing rules; record one

@@ -73,7 +73,9 @@ fuzz_target!(|data: &[u8]| {
                 }
             }
             Ok(v) => {
-                if v.register() != Register::Current {
+                // Register 10 reads the measured current, not the limit written; register
+                // 22 reads whether calibration points are staged, not the command written.
+                if !matches!(v.register(), Register::Current | Register::CalCommit) {
                     assert_eq!(servo.register(v.register()), v);
                 }
                 if sync {

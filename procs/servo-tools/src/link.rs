@@ -110,7 +110,10 @@ impl ServoLink {
         Ok(Self {
             line,
             opts,
-            line_free_at: Instant::now(),
+            // Another program may have just sent a frame: leave every servo its longest busy
+            // time, or a first write could be lost unseen (a servo answers no writes in
+            // response mode 0).
+            line_free_at: Instant::now() + Duration::from_micros(BUSY_TARGET_US),
             busy: None,
             buf: [0; 256],
             counters: LinkCounters::default(),

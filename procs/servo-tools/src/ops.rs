@@ -148,7 +148,8 @@ pub fn write(link: &mut ServoLink, id: u8, value: RegisterValue) -> Result<bool,
     }
 }
 
-/// Writes `value` and reads the register back; they must agree.
+/// Writes `value` and reads the register back; they must agree. A write the servo lost
+/// (it was busy; in response mode 0 nothing tells) is sent once more.
 ///
 /// # Errors
 /// As [`write`] and [`read`], and [`ToolError::Verify`].
@@ -158,7 +159,11 @@ pub fn write_verified(
     value: RegisterValue,
 ) -> Result<Reading, ToolError> {
     write(link, id, value)?;
-    let back = read(link, id, value.register())?;
+    let mut back = read(link, id, value.register())?;
+    if back.value != value {
+        write(link, id, value)?;
+        back = read(link, id, value.register())?;
+    }
     if back.value == value {
         Ok(back)
     } else {

@@ -292,6 +292,23 @@ pub(crate) fn set_fifo(priority: u8) -> io::Result<()> {
     }
 }
 
+/// Switches the calling thread back to normal scheduling (SCHED_OTHER), for a helper thread
+/// of a real-time process that must not compete with it (it inherited the policy at spawn).
+///
+/// # Errors
+/// The OS error of `sched_setscheduler`.
+pub fn set_normal_scheduling() -> io::Result<()> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: as in `set_fifo`: a valid local `sched_param`, pid 0 is the calling thread.
+    #[allow(unsafe_code)]
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
 /// Scheduling policy of a thread, as the kernel reports it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Policy {

@@ -133,6 +133,9 @@ pub fn forward(kind: ProcessKind, instance: &Instance) -> Result<Option<Forwarde
     let thread = std::thread::Builder::new()
         .name("log-forward".into())
         .spawn(move || {
+            // Spawned from a thread that may be SCHED_FIFO already: publishing log lines
+            // must not compete with the process's real-time work.
+            let _ = rt_config::rt::set_normal_scheduling();
             let opened = (|| {
                 let node = ipc::create_node::<Ipc>(
                     &format!("{}-log", kind.name()),

@@ -252,8 +252,11 @@ struct Sent {
 }
 
 fn command_line(seq: u64, height: f64) -> String {
-    // Every line differs: vx oscillates 0.03..0.05 m/s with a 1 s period.
-    let vx = 0.04 + 0.01 * (seq as f64 * core::f64::consts::TAU / 50.0).sin();
+    // Every line differs from the one before: vx oscillates 0.03..0.05 m/s with a 1 s period,
+    // a quarter line off the symmetric points (sin(a) = sin(π − a) made lines 12 and 13 of every
+    // 50 equal: gait rightly does not step for an unchanged command, and those inputs waited
+    // for its next tick, 4 % of the samples).
+    let vx = 0.04 + 0.01 * ((seq as f64 + 0.25) * core::f64::consts::TAU / 50.0).sin();
     format!(
         "{{\"v\":1,\"seq\":{seq},\"vx\":{vx:.6},\"vy\":0.0,\"yaw_rate\":0.0,\"height\":{height:.4},\"yaw\":0.0,\"pitch\":0.0,\"roll\":0.0}}\n"
     )

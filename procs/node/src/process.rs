@@ -299,7 +299,7 @@ impl Process {
                     .min(self.next_beat_ns())
                     .min(self.end_ns.unwrap_or(u64::MAX));
                 let timeout = Duration::from_nanos(until.saturating_sub(now).max(1_000));
-                match listener.timed_wait(|_| {}, timeout) {
+                match wait_precise(listener, timeout) {
                     Ok(n) if n > 0 => Wake::Event,
                     Ok(_) | Err(ListenerWaitError::InterruptSignal) => {
                         if clock::now_ns() >= due {
@@ -362,6 +362,35 @@ impl Process {
         if let Some(log) = self.log.take() {
             log.stop();
         }
+    }
+}
+
+/// Waits until `listener` has a notification or `timeout` has passed, to the microsecond, then
+/// takes every notification without blocking; returns how many there were.
+///
+/// iceoryx2's own `Listener::timed_wait` sets `SO_RCVTIMEO` on its socket, which the kernel
+/// counts in scheduler ticks: a 10 ms deadline came 0–4 ms late (gait's period measured 12.0 ms
+/// median under load). `poll(2)` on the same socket waits on a high-resolution timer.
+fn wait_precise(listener: &Listener<Ipc>, timeout: Duration) -> Result<u64, ListenerWaitError> {
+    use rustix::event::{PollFd, PollFlags, Timespec};
+    // SAFETY: the descriptor belongs to `listener`, which outlives this borrow; it is only
+    // polled, never closed or read here.
+    #[allow(unsafe_code)]
+    let fd = unsafe {
+        std::os::fd::BorrowedFd::borrow_raw(listener.file_descriptor().native_handle())
+    };
+    let mut fds = [PollFd::new(&fd, PollFlags::IN)];
+    let ts = Timespec {
+        tv_sec: i64::try_from(timeout.as_secs()).unwrap_or(i64::MAX),
+        tv_nsec: i64::from(timeout.subsec_nanos()),
+    };
+    match rustix::event::poll(&mut fds, Some(&ts)) {
+        Ok(0) => Ok(0),
+        Ok(_) => listener.try_wait(|_| {}),
+        Err(rustix::io::Errno::INTR) => Err(ListenerWaitError::InterruptSignal),
+        // poll itself failed (not expected for a valid descriptor): the blocking wait of
+        // iceoryx2, with its coarser timeout, still works.
+        Err(_) => listener.timed_wait(|_| {}, timeout),
     }
 }
 

@@ -14,13 +14,13 @@ use std::time::Duration;
 
 use criterion::Criterion;
 use hexapod_benches::{bench_mode, per_call, timer_cost, verdict, Machine, Table, Unit};
-use hexapod_gait::{GaitKind, GaitParams, GaitPlanner, MotionCommand};
+use hexapod_gait::{Gait, GaitParams, GaitPlanner, MotionCommand};
 
 const DT: f64 = 0.01;
 /// Goal of one planner step (issue 2), ns.
 const GOAL_NS: f64 = 2_000.0;
 
-fn planner(gait: GaitKind) -> (GaitPlanner, [MotionCommand; 2]) {
+fn planner(gait: Gait) -> (GaitPlanner, [MotionCommand; 2]) {
     let cfg = rt_config::Config::default();
     let params = GaitParams::from_config(&cfg.gait);
     let feet = hexapod_gait::default_feet(&cfg.robot);
@@ -52,7 +52,7 @@ fn planner(gait: GaitKind) -> (GaitPlanner, [MotionCommand; 2]) {
 
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("gait");
-    for gait in [GaitKind::Tripod, GaitKind::Wave] {
+    for gait in [Gait::Tripod, Gait::Wave] {
         let (mut p, cmds) = planner(gait);
         let mut k = 0usize;
         g.bench_function(format!("step_six_legs_{gait}_walk_turn"), |bch| {
@@ -71,7 +71,7 @@ fn tables() {
     let samples = if bench_mode() { 50_000 } else { 500 };
     let mut t = Table::new("gait planner step, six legs, walking and turning", Unit::Ns);
     let mut rows = Vec::new();
-    for gait in [GaitKind::Tripod, GaitKind::Wave] {
+    for gait in [Gait::Tripod, Gait::Wave] {
         let (mut p, cmds) = planner(gait);
         let mut k = 0usize;
         let s = per_call(4, samples, || {

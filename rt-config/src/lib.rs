@@ -75,7 +75,7 @@ use serde::{Deserialize, Serialize};
 
 pub use bus::{BusConfig, EchoMode, ServoSimConfig, SUPPORTED_BAUDS};
 pub use error::{ConfigError, Issue, Location};
-pub use gait::{GaitConfig, GaitKind, UnknownGait};
+pub use gait::GaitConfig;
 pub use launch::{LaunchManifest, ProcessEntry, RestartKind, RestartPolicy};
 pub use robot::{
     JointConfig, JointCounts, LegConfig, LegDims, RobotConfig, COUNTS_PER_REV, MAX_SERVO_ID,

@@ -1,6 +1,7 @@
 //! Defaults, round trip, joint mapping.
 
-use rt_config::{Config, GaitKind, JointConfig, COUNTS_PER_REV};
+use rt_config::{Config, JointConfig, COUNTS_PER_REV};
+use shm_types::Gait;
 
 #[test]
 fn defaults_parse_and_validate() {
@@ -10,7 +11,7 @@ fn defaults_parse_and_validate() {
     assert_eq!(c.robot.leg.a4, 0.075);
     assert_eq!(c.gait.period_s, 0.010);
     assert_eq!(c.gait.accel_max_mps2, 1.5);
-    assert_eq!(c.gait.default_gait, GaitKind::Tripod);
+    assert_eq!(c.gait.default_gait, Gait::Tripod);
     assert_eq!(c.bus.baud, 1_000_000);
     assert_eq!(c.bus.port, None);
     assert_eq!(c.safety.teleop_watchdog_ms, 250);
@@ -106,7 +107,7 @@ fn to_toml_round_trips() {
     m.teleop.token = Some("0123456789abcdef".into());
     m.robot.legs[3].joints[2].direction = -1;
     m.robot.legs[3].joints[2].offset_deg = -7.25;
-    m.gait.default_gait = GaitKind::Wave;
+    m.gait.default_gait = Gait::Wave;
     m.launch.processes[1].rt.cpus = vec![1];
     m.launch.processes[1].command = Some("/usr/local/bin/hexapod".into());
     m.validate().expect("still valid");

@@ -83,9 +83,27 @@ macro_rules! u8_code_enum {
 }
 
 u8_code_enum! {
-    /// Walking gait (ARCHITECTURE.md section 4; the teleop protocol's `"gait"` field).
+    /// Walking gait: the one gait enumeration of the controller (ARCHITECTURE.md section 4).
+    ///
+    /// It is the wire code of the teleop protocol's `"gait"` field and of
+    /// `TeleopCommand::gait`, the `default_gait` of the configuration (with the `serde`
+    /// feature: lower-case names) and the gait planner's pattern. The properties of the
+    /// pattern itself live here; its per-leg timing (which leg lifts when) is the planner's.
+    ///
+    /// | gait   | duty factor β | feet down |
+    /// |--------|---------------|-----------|
+    /// | tripod | 1/2           | ≥ 3       |
+    /// | ripple | 2/3           | ≥ 4       |
+    /// | wave   | 5/6           | ≥ 5       |
+    #[cfg_attr(
+        feature = "serde",
+        derive(serde::Serialize, serde::Deserialize),
+        serde(rename_all = "lowercase")
+    )]
+    #[derive(Default)]
     Gait {
-        /// Two alternating sets of three legs, {1,3,5} and {2,4,6} (thesis 6.3).
+        /// Two alternating sets of three legs, {1,3,5} and {2,4,6} (thesis 6.3); the default.
+        #[default]
         Tripod = 0 => "tripod",
         /// Three pairs of legs in sequence; four feet on the ground at all times.
         Ripple = 1 => "ripple",
@@ -99,7 +117,47 @@ impl Gait {
     pub fn from_name(name: &str) -> Option<Gait> {
         Gait::ALL.iter().copied().find(|g| g.name() == name)
     }
+
+    /// Duty factor β: the fraction of the cycle each foot is on the ground.
+    pub const fn duty_factor(self) -> f64 {
+        match self {
+            Gait::Tripod => 1.0 / 2.0,
+            Gait::Ripple => 2.0 / 3.0,
+            Gait::Wave => 5.0 / 6.0,
+        }
+    }
+
+    /// Fewest feet on the ground at any time while walking in this gait.
+    pub const fn min_feet_down(self) -> usize {
+        match self {
+            Gait::Tripod => 3,
+            Gait::Ripple => 4,
+            Gait::Wave => 5,
+        }
+    }
 }
+
+impl core::str::FromStr for Gait {
+    type Err = UnknownGait;
+
+    /// Parses a lower-case gait name, as [`Gait::from_name`].
+    fn from_str(s: &str) -> Result<Self, UnknownGait> {
+        Gait::from_name(s).ok_or(UnknownGait)
+    }
+}
+
+/// A gait name other than `tripod`, `ripple` or `wave`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub struct UnknownGait;
+
+impl fmt::Display for UnknownGait {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("unknown gait (expected tripod, ripple or wave)")
+    }
+}
+
+impl core::error::Error for UnknownGait {}
 
 u8_code_enum! {
     /// Outcome of the inverse kinematics of one leg.
@@ -262,6 +320,20 @@ mod tests {
         assert_eq!(Gait::from_name("wave"), Some(Gait::Wave));
         assert_eq!(Gait::from_name("Tripod"), None);
         assert_eq!(Gait::from_name(""), None);
+        for g in Gait::ALL {
+            assert_eq!(g.name().parse::<Gait>(), Ok(*g));
+            assert_eq!(std::format!("{g}"), g.name());
+        }
+        assert_eq!("gallop".parse::<Gait>(), Err(UnknownGait));
+    }
+
+    #[test]
+    fn gait_properties_follow_the_pattern() {
+        for g in Gait::ALL {
+            // Six legs, each down for β of the cycle: at least 6β feet down on average.
+            assert!(g.min_feet_down() as f64 <= 6.0 * g.duty_factor() + 1e-12);
+        }
+        assert_eq!(Gait::default(), Gait::Tripod);
     }
 
     #[test]

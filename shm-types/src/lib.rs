@@ -106,7 +106,7 @@ pub mod ipc;
 
 pub use codes::{
     BusState, Gait, IkStatus, LinkState, LogLevel, ProcessKind, ProcessState, ServoErrorCode,
-    UnknownCode,
+    UnknownCode, UnknownGait,
 };
 pub use messages::{
     clamp, BusStats, FootTargets, Heartbeat, JointTargets, LogLine, Message, Motion, Pose2,

@@ -16,7 +16,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Subcommand};
 
-use crate::{GaitKind, GaitOutput, GaitParams, GaitPlanner, MotionCommand, LEGS};
+use crate::{Gait, GaitOutput, GaitParams, GaitPlanner, MotionCommand, LEGS};
 
 /// Gait planner tools.
 #[derive(Debug, Subcommand)]
@@ -51,7 +51,7 @@ pub enum GaitCommand {
 pub struct SimSpec {
     /// Gait: tripod, ripple or wave.
     #[arg(long, default_value = "tripod")]
-    pub gait: GaitKind,
+    pub gait: Gait,
     /// Forward speed, m/s.
     #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
     pub vx: f64,
@@ -135,7 +135,7 @@ pub fn run(cmd: GaitCommand) -> ExitCode {
 #[derive(Debug, Clone)]
 pub struct Simulation {
     /// Gait simulated.
-    pub gait: GaitKind,
+    pub gait: Gait,
     /// The command held throughout.
     pub command: MotionCommand,
     /// Time step, s.
@@ -242,7 +242,7 @@ pub fn plot(sim: &Simulation, path: &Path, leg: usize) -> Result<(), CliError> {
 mod tests {
     use super::*;
 
-    fn spec(gait: GaitKind, seconds: f64) -> SimSpec {
+    fn spec(gait: Gait, seconds: f64) -> SimSpec {
         SimSpec {
             gait,
             vx: 0.05,
@@ -260,7 +260,7 @@ mod tests {
 
     #[test]
     fn csv_has_one_row_per_step_and_leg() {
-        let sim = simulate(&spec(GaitKind::Tripod, 2.0)).unwrap();
+        let sim = simulate(&spec(Gait::Tripod, 2.0)).unwrap();
         assert_eq!(sim.steps.len(), 200);
         let mut buf = Vec::new();
         write_rows(&sim, &mut buf).unwrap();
@@ -284,10 +284,10 @@ mod tests {
 
     #[test]
     fn bad_arguments_are_errors() {
-        let mut s = spec(GaitKind::Tripod, 1.0);
+        let mut s = spec(Gait::Tripod, 1.0);
         s.dt = Some(0.0);
         assert!(matches!(simulate(&s), Err(CliError::Arg(_))));
-        let mut s = spec(GaitKind::Tripod, f64::NAN);
+        let mut s = spec(Gait::Tripod, f64::NAN);
         assert!(matches!(simulate(&s), Err(CliError::Arg(_))));
         s.seconds = 1.0;
         s.height = Some(-0.1);
@@ -299,7 +299,7 @@ mod tests {
 
     #[test]
     fn plot_writes_a_png() {
-        let sim = simulate(&spec(GaitKind::Ripple, 3.0)).unwrap();
+        let sim = simulate(&spec(Gait::Ripple, 3.0)).unwrap();
         let dir = std::env::temp_dir().join(format!("hexapod-gait-plot-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("gait.png");

@@ -2,7 +2,7 @@
 
 use core::fmt;
 
-use crate::GaitKind;
+use crate::Gait;
 
 /// Commanded motion, SI units; the fields of the teleop command (ARCHITECTURE.md section 9).
 ///
@@ -25,7 +25,7 @@ pub struct MotionCommand {
     /// Body roll Φ, rad.
     pub roll: f64,
     /// Gait to walk with.
-    pub gait: GaitKind,
+    pub gait: Gait,
 }
 
 impl MotionCommand {
@@ -39,7 +39,7 @@ impl MotionCommand {
             yaw: 0.0,
             pitch: 0.0,
             roll: 0.0,
-            gait: GaitKind::Tripod,
+            gait: Gait::Tripod,
         }
     }
 

@@ -3,17 +3,7 @@
 
 use nalgebra::Vector3;
 
-use crate::{GaitKind, GaitParams, LEGS};
-
-impl From<rt_config::GaitKind> for GaitKind {
-    fn from(g: rt_config::GaitKind) -> Self {
-        match g {
-            rt_config::GaitKind::Tripod => GaitKind::Tripod,
-            rt_config::GaitKind::Ripple => GaitKind::Ripple,
-            rt_config::GaitKind::Wave => GaitKind::Wave,
-        }
-    }
-}
+use crate::{GaitParams, LEGS};
 
 impl GaitParams {
     /// Parameters from the `[gait]` table. The values the table does not carry keep their
@@ -66,6 +56,6 @@ mod tests {
         assert_eq!(feet, crate::tests::default_feet());
         let p = GaitPlanner::new(params, feet).unwrap();
         assert_eq!(p.last_output().feet, feet);
-        assert_eq!(GaitKind::from(cfg.gait.default_gait), GaitKind::Tripod);
+        assert_eq!(cfg.gait.default_gait, crate::Gait::Tripod);
     }
 }

@@ -125,10 +125,13 @@ pub use planner::{
     SETTLE_TOLERANCE,
 };
 pub use pose::BodyPose;
-pub use table::{GaitKind, UnknownGait};
 
 /// Number of legs: the robot's one leg count, defined in the message crate.
 pub use shm_types::LEGS;
+
+/// The gait pattern (tripod, ripple, wave; duty factor, fewest feet down): the controller's
+/// one gait enumeration, defined in the message crate.
+pub use shm_types::Gait;
 
 #[cfg(test)]
 mod tests;

@@ -17,11 +17,9 @@
 //! planner is then commanded zero velocity, which it reaches within its acceleration limit,
 //! with the last body pose held.
 
-use shm_types::{FootTargets, Gait, Pose2, TeleopCommand, Twist2, LEGS};
+use shm_types::{FootTargets, Pose2, TeleopCommand, Twist2, LEGS};
 
-use crate::{
-    default_feet, GaitError, GaitKind, GaitOutput, GaitParams, GaitPlanner, MotionCommand,
-};
+use crate::{default_feet, GaitError, GaitOutput, GaitParams, GaitPlanner, MotionCommand};
 
 /// Counts of the node beside the planner's own.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -61,7 +59,7 @@ impl GaitNode {
         let planner =
             GaitPlanner::new(GaitParams::from_config(&cfg.gait), default_feet(&cfg.robot))?;
         let mut standing = MotionCommand::stand(cfg.robot.standing_height_m);
-        standing.gait = cfg.gait.default_gait.into();
+        standing.gait = cfg.gait.default_gait;
         let period_ns = (cfg.gait.period_s * 1e9).round().max(1.0) as u64;
         Ok(GaitNode {
             planner,
@@ -160,22 +158,6 @@ fn same_command(a: &TeleopCommand, b: &TeleopCommand) -> bool {
     a.motion == b.motion && a.gait == b.gait
 }
 
-fn gait_kind(g: Gait) -> GaitKind {
-    match g {
-        Gait::Tripod => GaitKind::Tripod,
-        Gait::Ripple => GaitKind::Ripple,
-        Gait::Wave => GaitKind::Wave,
-    }
-}
-
-fn gait_code(g: GaitKind) -> u8 {
-    match g {
-        GaitKind::Tripod => Gait::Tripod.code(),
-        GaitKind::Ripple => Gait::Ripple.code(),
-        GaitKind::Wave => Gait::Wave.code(),
-    }
-}
-
 /// What the planner is commanded for the latest teleop command `cmd` at `now_ns`: the command
 /// itself while fresh; zero velocity with the last pose once it is older than `watchdog_ns`
 /// (or when there is none). Returns the command and whether the watchdog acted.
@@ -188,7 +170,7 @@ fn command_for(
     let Some(c) = cmd.filter(|c| c.is_finite()) else {
         return (standing, true);
     };
-    let gait = c.gait().map(gait_kind).unwrap_or(standing.gait);
+    let gait = c.gait().unwrap_or(standing.gait);
     let p = &c.motion;
     let mut m = MotionCommand {
         vx: p.vx,
@@ -222,7 +204,7 @@ pub fn foot_targets(out: &GaitOutput) -> FootTargets {
             y: out.odometry.y,
             yaw: out.odometry.yaw,
         },
-        gait: gait_code(out.gait),
+        gait: out.gait.code(),
         ..FootTargets::default()
     };
     for leg in 0..LEGS {
@@ -238,7 +220,7 @@ pub fn foot_targets(out: &GaitOutput) -> FootTargets {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shm_types::Stamp;
+    use shm_types::{Gait, Stamp};
 
     fn cmd(t_ns: u64, vx: f64) -> TeleopCommand {
         TeleopCommand {

@@ -11,7 +11,7 @@ use core::fmt;
 /// whole configured pose range (see `tests/reach.rs`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GaitParams {
-    /// [T] tripod cycle time, s. Every gait swings a foot for T/2; see [`crate::GaitKind`].
+    /// [T] tripod cycle time, s. Every gait swings a foot for T/2; see [`crate::Gait`].
     pub step_time: f64,
     /// [T_e] duration of the lift, and again of the placement, of a swinging foot, s.
     pub lift_time: f64,

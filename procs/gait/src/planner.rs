@@ -10,7 +10,8 @@ use crate::motion::{BodyTwist, Pose2};
 use crate::params::{GaitParams, ParamError};
 use crate::pose::{BodyPose, Tracker};
 use crate::quintic::{min_jerk, Quintic};
-use crate::table::{GaitKind, LegPlace};
+use crate::table::{swing_starts, LegPlace};
+use crate::Gait;
 use crate::LEGS;
 
 /// A foot within this distance (m) of its default point counts as settled there.
@@ -145,7 +146,7 @@ pub struct GaitOutput {
     /// Body pose applied (after limits and rate limits).
     pub pose: BodyPose,
     /// Gait in use.
-    pub gait: GaitKind,
+    pub gait: Gait,
     /// The gait clock runs (false: standing with all feet down).
     pub walking: bool,
     /// Events of this step.
@@ -190,7 +191,7 @@ pub struct GaitPlanner {
     params: GaitParams,
     places: [LegPlace; LEGS],
     legs: [Leg; LEGS],
-    gait: GaitKind,
+    gait: Gait,
     /// Global phase, fraction of the cycle in [0, 1).
     phase: f64,
     walking: bool,
@@ -288,7 +289,7 @@ impl GaitPlanner {
             params,
             places,
             legs,
-            gait: GaitKind::Tripod,
+            gait: Gait::Tripod,
             phase: 0.0,
             walking: false,
             twist: BodyTwist::ZERO,
@@ -308,12 +309,12 @@ impl GaitPlanner {
                 body_velocity: BodyTwist::ZERO,
                 odometry: Pose2::default(),
                 pose: BodyPose::default(),
-                gait: GaitKind::Tripod,
+                gait: Gait::Tripod,
                 walking: false,
                 flags: StepFlags::default(),
             },
         };
-        planner.set_gait(GaitKind::Tripod);
+        planner.set_gait(Gait::Tripod);
         planner.last = planner.output(StepFlags::default());
         Ok(planner)
     }
@@ -324,7 +325,7 @@ impl GaitPlanner {
     }
 
     /// Gait in use.
-    pub fn gait(&self) -> GaitKind {
+    pub fn gait(&self) -> Gait {
         self.gait
     }
 
@@ -349,18 +350,18 @@ impl GaitPlanner {
     }
 
     /// Cycle time T_c of `gait`, s: `(T/2)/(1 − β)`.
-    pub fn cycle_time(&self, gait: GaitKind) -> f64 {
+    pub fn cycle_time(&self, gait: Gait) -> f64 {
         self.params.swing_time() / (1.0 - gait.duty_factor())
     }
 
     /// Stance time of each foot in `gait`, s: `β·T_c`.
-    pub fn stance_time(&self, gait: GaitKind) -> f64 {
+    pub fn stance_time(&self, gait: Gait) -> f64 {
         gait.duty_factor() * self.cycle_time(gait)
     }
 
     /// Highest forward speed that `gait` allows when not turning, m/s: the lower of
     /// `max_speed` and `max_stride / stance time`.
-    pub fn max_speed(&self, gait: GaitKind) -> f64 {
+    pub fn max_speed(&self, gait: Gait) -> f64 {
         self.params
             .max_speed
             .min(self.params.max_stride / self.stance_time(gait))
@@ -368,7 +369,7 @@ impl GaitPlanner {
 
     /// Highest yaw rate that `gait` allows when turning in place, rad/s: the lower of
     /// `max_yaw_rate` and the rate at which the farthest default foot strokes `max_stride`.
-    pub fn max_yaw_rate(&self, gait: GaitKind) -> f64 {
+    pub fn max_yaw_rate(&self, gait: Gait) -> f64 {
         let r = self
             .legs
             .iter()
@@ -617,10 +618,10 @@ impl GaitPlanner {
     }
 
     /// Switches gait while standing; the clock restarts at the new gait's first lift-off.
-    fn set_gait(&mut self, gait: GaitKind) {
+    fn set_gait(&mut self, gait: Gait) {
         self.gait = gait;
         self.phase = 0.0;
-        let starts = gait.swing_starts(&self.places);
+        let starts = swing_starts(gait, &self.places);
         let beta = gait.duty_factor();
         for (leg, s) in self.legs.iter_mut().zip(starts) {
             leg.offset = frac_phase(beta - s);

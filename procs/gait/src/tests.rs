@@ -4,7 +4,7 @@
 use nalgebra::Vector3;
 use proptest::prelude::*;
 
-use crate::{BodyTwist, GaitKind, GaitOutput, GaitParams, GaitPlanner, MotionCommand, LEGS};
+use crate::{BodyTwist, Gait, GaitOutput, GaitParams, GaitPlanner, MotionCommand, LEGS};
 
 const DT: f64 = 0.01;
 const H: f64 = 0.07;
@@ -30,7 +30,7 @@ fn planner() -> GaitPlanner {
     GaitPlanner::new(GaitParams::default(), default_feet()).unwrap()
 }
 
-fn walk(vx: f64, vy: f64, yaw_rate: f64, gait: GaitKind) -> MotionCommand {
+fn walk(vx: f64, vy: f64, yaw_rate: f64, gait: Gait) -> MotionCommand {
     MotionCommand {
         vx,
         vy,
@@ -99,7 +99,7 @@ fn implied_twist(a: &GaitOutput, b: &GaitOutput, dt: f64) -> Option<BodyTwist> {
 
 #[test]
 fn feet_on_the_ground_never_below_the_gait_minimum() {
-    for gait in GaitKind::ALL {
+    for &gait in Gait::ALL {
         let mut p = planner();
         let v = p.max_speed(gait);
         let out = run(&mut p, 30.0, |t| match t {
@@ -125,7 +125,7 @@ fn feet_on_the_ground_never_below_the_gait_minimum() {
 
 #[test]
 fn stance_feet_keep_their_mutual_distances() {
-    for gait in GaitKind::ALL {
+    for &gait in Gait::ALL {
         let mut p = planner();
         let v = p.max_speed(gait);
         let out = run(&mut p, 25.0, |t| {
@@ -168,7 +168,7 @@ fn stance_feet_keep_their_mutual_distances() {
 
 #[test]
 fn body_velocity_converges_within_two_steps_and_stays_within_one_percent() {
-    for gait in GaitKind::ALL {
+    for &gait in Gait::ALL {
         let p0 = planner();
         let v = p0.max_speed(gait);
         let w = p0.max_yaw_rate(gait);
@@ -212,7 +212,7 @@ fn body_velocity_converges_within_two_steps_and_stays_within_one_percent() {
 
 #[test]
 fn stance_feet_accelerate_at_most_a_m() {
-    for gait in GaitKind::ALL {
+    for &gait in Gait::ALL {
         let mut p = planner();
         let a_m = p.params().accel_max;
         let v = p.max_speed(gait);
@@ -245,7 +245,7 @@ fn stance_feet_accelerate_at_most_a_m() {
 
 #[test]
 fn swing_is_continuous_and_clears_the_ground_by_z_d() {
-    for gait in GaitKind::ALL {
+    for &gait in Gait::ALL {
         let mut p = planner();
         let z_d = p.params().lift_height;
         let v = p.max_speed(gait);
@@ -309,7 +309,7 @@ fn swing_is_continuous_and_clears_the_ground_by_z_d() {
 
 #[test]
 fn zero_command_ramps_down_and_settles_on_the_default_feet() {
-    for gait in GaitKind::ALL {
+    for &gait in Gait::ALL {
         let mut p = planner();
         let v = p.max_speed(gait);
         let a_m = p.params().accel_max;
@@ -345,7 +345,7 @@ fn zero_command_ramps_down_and_settles_on_the_default_feet() {
 fn turning_moves_stance_feet_on_arcs_about_the_turning_centre() {
     let mut p = planner();
     let (vx, w) = (0.03, 0.2);
-    let out = run(&mut p, 8.0, |_| walk(vx, 0.0, w, GaitKind::Tripod));
+    let out = run(&mut p, 8.0, |_| walk(vx, 0.0, w, Gait::Tripod));
     // Centre of the turn in the body frame: (−vy/ω, vx/ω).
     let centre = nalgebra::Vector2::new(0.0, vx / w);
     for i in 0..LEGS {
@@ -379,7 +379,7 @@ fn turning_moves_stance_feet_on_arcs_about_the_turning_centre() {
 #[test]
 fn turning_in_place_keeps_feet_at_their_radius() {
     let mut p = planner();
-    let out = run(&mut p, 6.0, |_| walk(0.0, 0.0, 0.4, GaitKind::Wave));
+    let out = run(&mut p, 6.0, |_| walk(0.0, 0.0, 0.4, Gait::Wave));
     for i in 0..LEGS {
         let mut r0: Option<f64> = None;
         for (_, o) in &out {
@@ -401,19 +401,19 @@ fn turning_in_place_keeps_feet_at_their_radius() {
 fn gait_switch_is_immediate_standing_and_deferred_walking() {
     let mut p = planner();
     // Standing: at once.
-    let o = p.step(&walk(0.0, 0.0, 0.0, GaitKind::Wave), DT);
-    assert_eq!(o.gait, GaitKind::Wave);
+    let o = p.step(&walk(0.0, 0.0, 0.0, Gait::Wave), DT);
+    assert_eq!(o.gait, Gait::Wave);
     assert!(!o.flags.gait_switch_pending);
     // Walking in wave, then ask for tripod: the planner stops, switches, walks on.
-    let v = p.max_speed(GaitKind::Wave);
-    run(&mut p, 5.0, |_| walk(v, 0.0, 0.0, GaitKind::Wave));
-    let cmd = walk(0.08, 0.0, 0.0, GaitKind::Tripod);
+    let v = p.max_speed(Gait::Wave);
+    run(&mut p, 5.0, |_| walk(v, 0.0, 0.0, Gait::Wave));
+    let cmd = walk(0.08, 0.0, 0.0, Gait::Tripod);
     let out = run(&mut p, 12.0, |_| cmd);
     let first = &out[0].1;
-    assert!(first.flags.gait_switch_pending && first.gait == GaitKind::Wave);
+    assert!(first.flags.gait_switch_pending && first.gait == Gait::Wave);
     let switched = out
         .iter()
-        .position(|(_, o)| o.gait == GaitKind::Tripod)
+        .position(|(_, o)| o.gait == Gait::Tripod)
         .expect("switched");
     // Before the switch the robot came to rest with every foot down.
     let before = &out[switched - 1].1;
@@ -429,13 +429,13 @@ fn gait_switch_is_immediate_standing_and_deferred_walking() {
 #[test]
 fn limits_are_applied_and_flagged() {
     let mut p = planner();
-    let o = p.step(&walk(1.0, 0.0, 0.0, GaitKind::Tripod), DT);
+    let o = p.step(&walk(1.0, 0.0, 0.0, Gait::Tripod), DT);
     assert!(o.flags.command_saturated);
-    let out = run(&mut p, 3.0, |_| walk(1.0, 0.0, 0.0, GaitKind::Tripod));
-    assert!((out.last().unwrap().1.body_velocity.vx - p.max_speed(GaitKind::Tripod)).abs() < 1e-12);
+    let out = run(&mut p, 3.0, |_| walk(1.0, 0.0, 0.0, Gait::Tripod));
+    assert!((out.last().unwrap().1.body_velocity.vx - p.max_speed(Gait::Tripod)).abs() < 1e-12);
     // Wave is slower: the same stroke takes 5× the stance time.
-    let wave_stance = p.stance_time(GaitKind::Wave);
-    assert!((p.max_speed(GaitKind::Wave) - p.params().max_stride / wave_stance).abs() < 1e-12);
+    let wave_stance = p.stance_time(Gait::Wave);
+    assert!((p.max_speed(Gait::Wave) - p.params().max_stride / wave_stance).abs() < 1e-12);
     // Pose limits.
     let mut c = MotionCommand::stand(1.0);
     c.pitch = 1.0;
@@ -448,18 +448,18 @@ fn limits_are_applied_and_flagged() {
 #[test]
 fn bad_input_is_counted_and_never_reaches_the_output() {
     let mut p = planner();
-    run(&mut p, 2.0, |_| walk(0.08, 0.0, 0.0, GaitKind::Tripod));
+    run(&mut p, 2.0, |_| walk(0.08, 0.0, 0.0, Gait::Tripod));
     let before = *p.last_output();
-    let o = p.step(&walk(0.08, 0.0, 0.0, GaitKind::Tripod), f64::NAN);
+    let o = p.step(&walk(0.08, 0.0, 0.0, Gait::Tripod), f64::NAN);
     assert!(o.flags.dt_rejected);
     assert_eq!(o.feet, before.feet);
-    let o = p.step(&walk(0.08, 0.0, 0.0, GaitKind::Tripod), -1.0);
+    let o = p.step(&walk(0.08, 0.0, 0.0, Gait::Tripod), -1.0);
     assert!(o.flags.dt_rejected);
     assert_eq!(p.counters().dt_rejected, 2);
-    let o = p.step(&walk(0.08, 0.0, 0.0, GaitKind::Tripod), 1.0);
+    let o = p.step(&walk(0.08, 0.0, 0.0, Gait::Tripod), 1.0);
     assert!(o.flags.dt_clamped);
     // A NaN command stops the robot (ramping down) and keeps the pose.
-    let mut bad = walk(f64::NAN, 0.0, 0.0, GaitKind::Tripod);
+    let mut bad = walk(f64::NAN, 0.0, 0.0, Gait::Tripod);
     let out = run(&mut p, 4.0, |_| bad);
     assert!(out.iter().all(|(_, o)| o.flags.command_rejected));
     assert!(out.last().unwrap().1.body_velocity.is_zero());
@@ -478,7 +478,7 @@ fn same_inputs_same_outputs() {
             0.05 * (0.3 * t).sin(),
             0.02,
             0.2 * (0.1 * t).cos(),
-            GaitKind::Ripple,
+            Gait::Ripple,
         )
     };
     let oa = run(&mut a, 10.0, f);
@@ -538,7 +538,7 @@ proptest! {
         for (vx, vy, w, h, ang, g, steps) in cmds {
             let c = MotionCommand {
                 vx, vy, yaw_rate: w, height: h, yaw: ang, pitch: -ang, roll: 0.5 * ang,
-                gait: GaitKind::ALL[g],
+                gait: Gait::ALL[g],
             };
             for _ in 0..steps {
                 let o = p.step(&c, DT);
@@ -555,7 +555,7 @@ proptest! {
 #[test]
 fn uneven_time_steps_keep_feet_down_and_rigid() {
     // The process shell passes the measured period, which jitters around T_s.
-    for gait in GaitKind::ALL {
+    for &gait in Gait::ALL {
         let mut p = planner();
         let v = p.max_speed(gait);
         let cmd = walk(0.7 * v, 0.2 * v, 0.1, gait);

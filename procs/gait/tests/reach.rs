@@ -1,7 +1,7 @@
 //! Every foot target of a long walk at top speed, turning, with body pose changes, is
 //! reachable by the leg IK (hexapod-ik) on the shipped default geometry.
 
-use hexapod_gait::{GaitKind, GaitParams, GaitPlanner, MotionCommand};
+use hexapod_gait::{Gait, GaitParams, GaitPlanner, MotionCommand};
 use hexapod_ik::Body;
 
 const DT: f64 = 0.01;
@@ -9,7 +9,7 @@ const DT: f64 = 0.01;
 /// A 60 s programme: top speed in a heading that sweeps round, yaw rate switching sign, and
 /// body height, yaw, pitch and roll sweeping their whole configured ranges; with a few hard
 /// steps (reversal, stop, start) in between.
-fn command(t: f64, gait: GaitKind, p: &GaitPlanner) -> MotionCommand {
+fn command(t: f64, gait: Gait, p: &GaitPlanner) -> MotionCommand {
     let prm = p.params();
     let v = p.max_speed(gait);
     let heading = 0.35 * t;
@@ -53,7 +53,7 @@ fn sixty_second_walk_stays_reachable() {
         ..GaitParams::from_config(&cfg.gait)
     };
     let feet = hexapod_gait::default_feet(&cfg.robot);
-    for gait in GaitKind::ALL {
+    for &gait in Gait::ALL {
         let mut planner = GaitPlanner::new(params, feet).expect("default planner");
         let n = (60.0 / DT).round() as usize;
         let mut swung = 0usize;

@@ -34,7 +34,7 @@ impl TeleopNode {
     /// The node of a configuration, with the demo path `demo` (if any).
     pub fn new(cfg: &rt_config::Config, demo: Option<DemoPath>) -> Self {
         TeleopNode {
-            gait: Gait::from_name(cfg.gait.default_gait.as_str()).unwrap_or(Gait::Tripod),
+            gait: cfg.gait.default_gait,
             watchdog_ns: u64::from(cfg.safety.teleop_watchdog_ms) * 1_000_000,
             demo,
             next_demo_ns: 0,

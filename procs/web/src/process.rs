@@ -222,7 +222,7 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
             instance: instance.to_string(),
             limits,
             gaits: shm_types::Gait::ALL.iter().map(|g| g.name()).collect(),
-            default_gait: cfg.gait.default_gait.as_str().to_owned(),
+            default_gait: cfg.gait.default_gait.name().to_owned(),
             body_size_m: [cfg.robot.body_length_m, cfg.robot.body_width_m],
             path: path.to_vec(),
             foxglove_port,

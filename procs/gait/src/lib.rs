@@ -89,10 +89,34 @@
 //! settled leg skips its swing with the foot down, and at the next lift-off event with all
 //! feet settled the clock stops.
 //!
-//! A different gait is taken at once while standing. Asked for while walking, the switch is
-//! deferred: the planner ramps the body to rest and settles the feet as for a zero command
-//! ([`StepFlags::gait_switch_pending`]), switches at the standstill, and walks on with the
-//! command in the new gait. No foot is ever in the air across a gait change.
+//! A different gait is taken at once while standing. Asked for while walking, it is taken
+//! without stopping, by re-timing each leg's next swings (the "gait transition by re-timing"
+//! of Haynes & Rizzi, *Gaits and gait transitions for legged robots*, ICRA 2006):
+//!
+//! 1. **Pending** ([`StepFlags::gait_switch_pending`]): the speed limit becomes the lower
+//!    top speed of the two gaits (the longer stance), so a command above the new gait's top
+//!    speed ramps down to it within a_m; the old gait walks on meanwhile.
+//! 2. **Plan**, at the first step with the body within that speed: the planner tries 180
+//!    phases of the new gait's clock. For each it gives every leg the fewest further
+//!    lift-offs in the *old* timing (none, one, …) after which one stance reaches the leg's
+//!    first slot in the *new* timing without leaving reach at the present twist; a swing in
+//!    the air lands as planned. It keeps the phases with at least three feet down at every
+//!    instant (the two clocks' events allowed to differ by a step), prefers those whose feet
+//!    down always surround the body centre, and takes the one that finishes soonest.
+//! 3. **Transition** ([`StepFlags::gait_transition`]): the output's gait is the new one;
+//!    each leg takes its old-timing lift-offs, then one stance (its landing point centred on
+//!    that stance's stroke), then steps in the new timing. Every swing is a full swing of
+//!    T/2 and every stance foot moves with the body twist, so no foot slips and position and
+//!    velocity stay continuous. When every leg has lifted once in the new timing the switch is
+//!    done: from then on the new gait's table holds, with its minimum of feet down, and the
+//!    speed limit is the new gait's.
+//!
+//! The transition takes at most about one cycle of the slower gait after the swings in the
+//! air land. A switch asked for during a transition waits for it to finish. If no phase fits
+//! within [`SWITCH_PATIENCE`] cycles of the old gait (not seen with the default parameters,
+//! see `tests/gait_switch.rs`), the planner falls back to stopping: it ramps the body to rest,
+//! settles the feet, switches at the standstill and walks on
+//! ([`GaitCounters::gait_switch_stops`]).
 //!
 //! # Bad input
 //!
@@ -122,7 +146,7 @@ pub use node::{foot_targets, GaitNode, GaitNodeCounters};
 pub use params::{GaitParams, ParamError};
 pub use planner::{
     GaitCounters, GaitError, GaitOutput, GaitPlanner, StepFlags, EXCURSION, MAX_DT,
-    SETTLE_TOLERANCE,
+    SETTLE_TOLERANCE, SWITCH_PATIENCE,
 };
 pub use pose::BodyPose;
 

@@ -398,32 +398,38 @@ fn turning_in_place_keeps_feet_at_their_radius() {
 }
 
 #[test]
-fn gait_switch_is_immediate_standing_and_deferred_walking() {
+fn gait_switch_is_immediate_standing_and_retimed_walking() {
     let mut p = planner();
     // Standing: at once.
     let o = p.step(&walk(0.0, 0.0, 0.0, Gait::Wave), DT);
     assert_eq!(o.gait, Gait::Wave);
     assert!(!o.flags.gait_switch_pending);
-    // Walking in wave, then ask for tripod: the planner stops, switches, walks on.
+    // Walking in wave, then ask for tripod: the legs are re-timed without stopping.
     let v = p.max_speed(Gait::Wave);
     run(&mut p, 5.0, |_| walk(v, 0.0, 0.0, Gait::Wave));
     let cmd = walk(0.08, 0.0, 0.0, Gait::Tripod);
     let out = run(&mut p, 12.0, |_| cmd);
-    let first = &out[0].1;
-    assert!(first.flags.gait_switch_pending && first.gait == Gait::Wave);
+    assert!(out.iter().all(|(_, o)| o.walking), "never stops");
     let switched = out
         .iter()
         .position(|(_, o)| o.gait == Gait::Tripod)
         .expect("switched");
-    // Before the switch the robot came to rest with every foot down.
-    let before = &out[switched - 1].1;
-    assert!(!before.walking && before.stance.iter().all(|&s| s));
-    assert!(before.body_velocity.is_zero());
+    assert!(out[switched].1.flags.gait_transition);
+    // Until every leg has stepped in the tripod timing, the speed stays within wave's.
+    let done = out
+        .iter()
+        .position(|(_, o)| o.gait == Gait::Tripod && !o.flags.gait_transition)
+        .expect("finished");
+    for (_, o) in &out[..done] {
+        assert!(o.body_velocity.vx <= v + 1e-12 && o.body_velocity.vx >= v - 1e-12);
+    }
     // After it, it walks at the commanded speed.
     let last = out.last().unwrap().1;
-    assert!(last.walking && !last.flags.gait_switch_pending);
+    assert!(last.walking && !last.flags.gait_switch_pending && !last.flags.gait_transition);
     assert!((last.body_velocity.vx - 0.08).abs() < 1e-12);
     assert_eq!(p.counters().gait_switches, 2);
+    assert_eq!(p.counters().gait_switches_walking, 1);
+    assert_eq!(p.counters().gait_switch_stops, 0);
 }
 
 #[test]

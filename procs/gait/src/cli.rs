@@ -2,11 +2,14 @@
 //!
 //! ```text
 //! hexapod gait sim  --gait tripod --vx 0.05 --vy 0 --yaw-rate 0 --seconds 10 --csv FILE [--config FILE]
+//! hexapod gait sim  --gait tripod --vx 0.04 --switch 4:ripple,9:wave,15:tripod --seconds 20 --csv FILE
 //! hexapod gait plot --gait tripod --vx 0.05 --seconds 4 --png FILE [--leg N] [--config FILE]
 //! ```
 //!
 //! The simulation steps the planner at the configured period `T_s` (or `--dt`) under a
-//! constant command, starting from standing on the configured default feet.
+//! constant command, starting from standing on the configured default feet. `--switch
+//! T:GAIT[,T:GAIT...]` asks for another gait from time T s on (while walking the planner
+//! switches without stopping; see the crate docs); the CSV's `gait` column is the gait in use.
 
 use std::fmt;
 use std::fs::File;
@@ -22,7 +25,8 @@ use crate::{Gait, GaitOutput, GaitParams, GaitPlanner, MotionCommand, LEGS};
 #[derive(Debug, Subcommand)]
 pub enum GaitCommand {
     /// Simulate the planner under a constant command and write every step as CSV:
-    /// `t,leg,x,y,z,stance,body_x,body_y,body_yaw` (feet in S0, body pose by odometry).
+    /// `t,leg,x,y,z,stance,body_x,body_y,body_yaw,gait` (feet in S0, body pose by odometry,
+    /// the gait in use).
     Sim {
         /// What to simulate.
         #[command(flatten)]
@@ -73,6 +77,9 @@ pub struct SimSpec {
     /// Body roll, rad.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub roll: f64,
+    /// Gait switches: from time T s on, ask for GAIT (`T:GAIT[,T:GAIT...]`, times rising).
+    #[arg(long, value_name = "T:GAIT", value_delimiter = ',', value_parser = parse_switch)]
+    pub switch: Vec<SwitchAt>,
     /// Simulated time, s.
     #[arg(long, default_value_t = 10.0)]
     pub seconds: f64,
@@ -82,6 +89,34 @@ pub struct SimSpec {
     /// Configuration file (else $HEXAPOD_CONFIG, ./hexapod.toml, the built-in defaults).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+}
+
+/// A scripted gait switch of `hexapod gait sim --switch`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SwitchAt {
+    /// From this time on, s.
+    pub t: f64,
+    /// The gait asked for.
+    pub gait: Gait,
+}
+
+/// Parses `T:GAIT` (`4.5:wave`).
+fn parse_switch(s: &str) -> Result<SwitchAt, String> {
+    let (t, g) = s
+        .split_once(':')
+        .ok_or_else(|| format!("`{s}`: expected T:GAIT, e.g. 4.5:wave"))?;
+    let t: f64 = t
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}`: the time must be a number of seconds"))?;
+    if !(t.is_finite() && t >= 0.0) {
+        return Err(format!("`{s}`: the time must be finite and not negative"));
+    }
+    let gait = g
+        .trim()
+        .parse::<Gait>()
+        .map_err(|e| format!("`{s}`: {e}"))?;
+    Ok(SwitchAt { t, gait })
 }
 
 /// Why a gait tool failed.
@@ -136,8 +171,10 @@ pub fn run(cmd: GaitCommand) -> ExitCode {
 pub struct Simulation {
     /// Gait simulated.
     pub gait: Gait,
-    /// The command held throughout.
+    /// The command held throughout (its gait is the starting one).
     pub command: MotionCommand,
+    /// The scripted gait switches.
+    pub switches: Vec<SwitchAt>,
     /// Time step, s.
     pub dt: f64,
     /// Step end times, s, and outputs.
@@ -175,15 +212,25 @@ pub fn simulate(spec: &SimSpec) -> Result<Simulation, CliError> {
     command.validate().map_err(|_| {
         CliError::Arg("the command must be finite numbers with a positive --height")
     })?;
+    if spec.switch.windows(2).any(|w| w[1].t < w[0].t) {
+        return Err(CliError::Arg("--switch times must not decrease"));
+    }
     // `seconds / dt` is bounded by the checks above (at most 3600 / tiny, but finite).
     let n = (spec.seconds / dt).round() as usize;
     let mut steps = Vec::with_capacity(n);
+    let mut cmd = command;
     for k in 1..=n {
-        steps.push((k as f64 * dt, planner.step(&command, dt)));
+        let t = k as f64 * dt;
+        // The step from t − dt to t runs under the switches asked for by its start.
+        if let Some(s) = spec.switch.iter().rev().find(|s| s.t <= t - dt + 1e-9) {
+            cmd.gait = s.gait;
+        }
+        steps.push((t, planner.step(&cmd, dt)));
     }
     Ok(Simulation {
         gait: spec.gait,
         command,
+        switches: spec.switch.clone(),
         dt,
         steps,
         default_feet: feet,
@@ -210,12 +257,12 @@ pub fn write_csv(sim: &Simulation, path: &Path) -> Result<(), CliError> {
 /// # Errors
 /// Whatever the writer returns.
 pub fn write_rows(sim: &Simulation, w: &mut impl Write) -> io::Result<()> {
-    writeln!(w, "t,leg,x,y,z,stance,body_x,body_y,body_yaw")?;
+    writeln!(w, "t,leg,x,y,z,stance,body_x,body_y,body_yaw,gait")?;
     for (t, o) in &sim.steps {
         for (i, f) in o.feet.iter().enumerate() {
             writeln!(
                 w,
-                "{t:.4},{},{:.6},{:.6},{:.6},{},{:.6},{:.6},{:.6}",
+                "{t:.4},{},{:.6},{:.6},{:.6},{},{:.6},{:.6},{:.6},{}",
                 i + 1,
                 f.x,
                 f.y,
@@ -223,7 +270,8 @@ pub fn write_rows(sim: &Simulation, w: &mut impl Write) -> io::Result<()> {
                 u8::from(o.stance[i]),
                 o.odometry.x,
                 o.odometry.y,
-                o.odometry.yaw
+                o.odometry.yaw,
+                o.gait
             )?;
         }
     }
@@ -252,6 +300,7 @@ mod tests {
             yaw: 0.0,
             pitch: 0.0,
             roll: 0.0,
+            switch: Vec::new(),
             seconds,
             dt: None,
             config: None,
@@ -268,10 +317,14 @@ mod tests {
         let mut lines = text.lines();
         assert_eq!(
             lines.next(),
-            Some("t,leg,x,y,z,stance,body_x,body_y,body_yaw")
+            Some("t,leg,x,y,z,stance,body_x,body_y,body_yaw,gait")
         );
         let rows: Vec<Vec<f64>> = lines
-            .map(|l| l.split(',').map(|f| f.parse::<f64>().unwrap()).collect())
+            .map(|l| {
+                let (nums, gait) = l.rsplit_once(',').unwrap();
+                assert_eq!(gait, "tripod");
+                nums.split(',').map(|f| f.parse::<f64>().unwrap()).collect()
+            })
             .collect();
         assert_eq!(rows.len(), 200 * LEGS);
         assert!(rows.iter().all(|r| r.len() == 9));
@@ -308,5 +361,29 @@ mod tests {
         assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n"));
         assert!(bytes.len() > 10_000);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn scripted_switches_change_gait_while_walking() {
+        let mut s = spec(Gait::Tripod, 14.0);
+        s.vx = 0.03;
+        s.switch = vec![
+            parse_switch("4:ripple").unwrap(),
+            parse_switch("9:wave").unwrap(),
+        ];
+        let sim = simulate(&s).unwrap();
+        assert!(sim.steps[100..].iter().all(|(_, o)| o.walking));
+        assert_eq!(sim.steps.last().unwrap().1.gait, Gait::Wave);
+        assert!(sim.steps.iter().any(|(_, o)| o.gait == Gait::Ripple));
+        let mut csv = Vec::new();
+        write_rows(&sim, &mut csv).unwrap();
+        let text = String::from_utf8(csv).unwrap();
+        assert!(text.starts_with("t,leg,x,y,z,stance,body_x,body_y,body_yaw,gait\n"));
+        assert!(text.lines().last().unwrap().ends_with(",wave"));
+        assert!(parse_switch("x:wave").is_err());
+        assert!(parse_switch("3:gallop").is_err());
+        assert!(parse_switch("-1:wave").is_err());
+        s.switch.reverse();
+        assert!(simulate(&s).is_err());
     }
 }

@@ -47,10 +47,13 @@ pub(crate) fn draw(sim: &Simulation, path: &Path, leg: usize) -> Result<(), Stri
     let root = BitMapBackend::new(path, (1400, 1000)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(&x))?;
     let c = &sim.command;
-    let title = format!(
+    let mut title = format!(
         "{} gait, vx {:.3} m/s, vy {:.3} m/s, yaw rate {:.2} rad/s, height {:.3} m, dt {} s",
         sim.gait, c.vx, c.vy, c.yaw_rate, c.height, sim.dt
     );
+    for sw in &sim.switches {
+        title.push_str(&format!("; {} at {} s", sw.gait, sw.t));
+    }
     let root = root.titled(&title, (FONT, 26)).map_err(|x| e(&x))?;
     let (top, bottom) = root.split_vertically(520);
     let (left, right) = top.split_horizontally(700);
@@ -195,7 +198,7 @@ pub(crate) fn draw(sim: &Simulation, path: &Path, leg: usize) -> Result<(), Stri
                 .margin_right(15)
                 .x_label_area_size(if last { axis } else { 0 })
                 .y_label_area_size(60)
-                .build_cartesian_2d(0.0..t_end, zr)
+                .build_cartesian_2d(0.0..t_end, zr.clone())
                 .map_err(|x| e(&x))?;
             let mut mesh = chart.configure_mesh();
             mesh.y_desc(format!("leg {}", i + 1))
@@ -208,6 +211,15 @@ pub(crate) fn draw(sim: &Simulation, path: &Path, leg: usize) -> Result<(), Stri
                 mesh.disable_x_axis();
             }
             mesh.draw().map_err(|x| e(&x))?;
+            // Scripted gait switches (the times they were asked for), grey.
+            for sw in &sim.switches {
+                chart
+                    .draw_series(LineSeries::new(
+                        [(sw.t, zr.start), (sw.t, zr.end)],
+                        RGBColor(0x99, 0x99, 0x99).stroke_width(1),
+                    ))
+                    .map_err(|x| e(&x))?;
+            }
             let pts: Vec<(f64, f64, bool)> = sim
                 .steps
                 .iter()

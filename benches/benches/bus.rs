@@ -85,6 +85,7 @@ fn cycle_bench(t: &mut Table, reads: u8, cycles: usize) {
             dir: if e.tx { Dir::Tx } else { Dir::Rx },
             bytes: e.frame().to_vec(),
             cycle_start: e.cycle_start,
+            restart: false,
         })
         .collect();
     let summary = trace::check(&Trace::new(sc.baud, records), Rules::THESIS);

@@ -242,10 +242,48 @@ fn syntax_error(text: &str, origin: &str, e: &toml::de::Error) -> ConfigError {
     }
 }
 
+/// Arrays of a fixed length in the schema that the user states with more entries: serde
+/// reads a `[T; N]` from the first N entries and would ignore the rest without a word.
+fn too_long_arrays(user: &DeTable<'_>, text: &str, origin: &str) -> Result<(), ConfigError> {
+    let err =
+        |path: &[Seg], items: &[Spanned<DeValue<'_>>], n: usize, what: &str| ConfigError::Parse {
+            origin: origin.to_owned(),
+            key: Some(render(path)),
+            location: Some(Location::of_offset(text, items[n].span().start)),
+            message: format!("{} entries, but {what}", items.len()),
+        };
+    let Some(robot) = table(user, "robot") else {
+        return Ok(());
+    };
+    let Some(DeValue::Array(legs)) = robot.get("legs").map(Spanned::get_ref) else {
+        return Ok(());
+    };
+    let mut path = vec![Seg::Key("robot".into()), Seg::Key("legs".into())];
+    if legs.len() > shm_types::LEGS {
+        let what = format!("the robot has exactly {} legs", shm_types::LEGS);
+        return Err(err(&path, legs, shm_types::LEGS, &what));
+    }
+    for (i, leg) in legs.iter().enumerate() {
+        let DeValue::Table(t) = leg.get_ref() else {
+            continue;
+        };
+        let Some(DeValue::Array(joints)) = t.get("joints").map(Spanned::get_ref) else {
+            continue;
+        };
+        if joints.len() > shm_types::JOINTS_PER_LEG {
+            path.extend([Seg::Index(i), Seg::Key("joints".into())]);
+            let what = format!("a leg has exactly {} joints", shm_types::JOINTS_PER_LEG);
+            return Err(err(&path, joints, shm_types::JOINTS_PER_LEG, &what));
+        }
+    }
+    Ok(())
+}
+
 /// Parses, merges, deserializes and validates `text`.
 pub(crate) fn from_text(text: &str, origin: &str) -> Result<Config, ConfigError> {
     let user = DeTable::parse(text).map_err(|e| syntax_error(text, origin, &e))?;
     let user = user.into_inner();
+    too_long_arrays(&user, text, origin)?;
     let defaults = DeTable::parse(DEFAULTS_TOML)
         .map_err(|e| syntax_error(DEFAULTS_TOML, DEFAULTS_ORIGIN, &e))?;
     let base = text.len() + 1;

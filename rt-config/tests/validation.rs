@@ -147,6 +147,26 @@ fn type_and_shape_errors_name_the_key() {
 }
 
 #[test]
+fn a_seventh_leg_or_a_sixth_joint_is_rejected_not_ignored() {
+    // Issue 13, defect 8: serde reads a `[T; 6]` from the first six entries; the rest used
+    // to be dropped without a word.
+    let mut v: toml::Table = toml::from_str(&Config::default().to_toml_string()).unwrap();
+    let legs = v["robot"]["legs"].as_array().unwrap().clone();
+    let mut seven = legs.clone();
+    seven.push(legs[5].clone());
+    v["robot"].as_table_mut().unwrap()["legs"] = toml::Value::Array(seven);
+    let e = expect_key(&toml::to_string(&v).unwrap(), "robot.legs");
+    assert!(e.to_string().contains("7 entries"), "{e}");
+
+    let mut v: toml::Table = toml::from_str(&Config::default().to_toml_string()).unwrap();
+    let legs = v["robot"]["legs"].as_array_mut().unwrap();
+    let joints = legs[3]["joints"].as_array_mut().unwrap();
+    joints.push(joints[4].clone());
+    let e = expect_key(&toml::to_string(&v).unwrap(), "robot.legs[3].joints");
+    assert!(e.to_string().contains("exactly 5 joints"), "{e}");
+}
+
+#[test]
 fn syntax_errors_keep_line_and_column() {
     let e = Config::from_toml_str("# c\n[gait\nx = 1\n", "bad.toml").unwrap_err();
     match &e {

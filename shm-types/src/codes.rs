@@ -136,6 +136,9 @@ u8_code_enum! {
         Online = 1 => "online",
         /// The servo's last read timed out.
         Timeout = 2 => "timeout",
+        /// The servo failed enough reads in a row to be taken out of the cycle; the bus
+        /// probes it at a low rate and re-initialises it when it answers again.
+        Offline = 3 => "offline",
     }
 }
 
@@ -202,6 +205,9 @@ u8_code_enum! {
         Holding = 2 => "holding",
         /// Joint targets stopped for longer than the limit; the motors were turned off.
         MotorsOff = 3 => "motors_off",
+        /// No servo answers (every read of several cycles in a row went unanswered) or the
+        /// port failed: the bus keeps cycling and reopens the port until servos answer again.
+        LinkDown = 4 => "link_down",
     }
 }
 

@@ -58,6 +58,10 @@ impl<F: FnMut(u64) -> Option<JointTargets>> TargetSource for F {
     }
 }
 
+/// Cycles in a row whose reads all went unanswered before the link counts as down
+/// ([`BusLoop::link_down`]): about 0.1 s at the usual 10 ms cycle.
+pub const LINK_DOWN_CYCLES: u32 = 10;
+
 /// Counters of the loop itself (beyond the scheduler's).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct LoopCounters {
@@ -65,6 +69,10 @@ pub struct LoopCounters {
     pub io_errors: u64,
     /// Cycles in which a frame started more than one frame slot after its earliest time.
     pub missed_cycles: u64,
+    /// Times the link went down ([`BusLoop::link_down`] became true).
+    pub link_downs: u64,
+    /// Times the port was reopened ([`BusLoop::on_reopened`]).
+    pub reopens: u64,
 }
 
 /// The bus node core. See the module documentation.
@@ -82,6 +90,9 @@ pub struct BusLoop {
     cycle_sum_us: u64,
     cycle_n: u64,
     last_io_error: bool,
+    /// Cycles in a row with reads and not one response.
+    silent_cycles: u32,
+    link_down: bool,
 }
 
 impl BusLoop {
@@ -102,6 +113,8 @@ impl BusLoop {
             cycle_sum_us: 0,
             cycle_n: 0,
             last_io_error: false,
+            silent_cycles: 0,
+            link_down: false,
         }
     }
 
@@ -118,6 +131,39 @@ impl BusLoop {
     /// Whether the last cycle had a port error.
     pub fn had_io_error(&self) -> bool {
         self.last_io_error
+    }
+
+    /// Whether the link is down: the last cycle had a port error, or no servo answered any
+    /// read for [`LINK_DOWN_CYCLES`] cycles in a row. Published as [`BusState::LinkDown`]
+    /// (never "running" while no servo answers); the process reopens the port.
+    pub fn link_down(&self) -> bool {
+        self.link_down
+    }
+
+    /// The port was reopened (the servos behind it may have restarted): the servos are
+    /// re-initialised as after motors-off (targets, then motor enable; see
+    /// [`Scheduler::reinitialise`]). The link stays down until a servo answers.
+    pub fn on_reopened(&mut self) {
+        self.counters.reopens += 1;
+        self.sched.reinitialise();
+    }
+
+    /// Counts a port failure outside the cycle (a failed reopen).
+    pub fn count_io_error(&mut self) {
+        self.counters.io_errors += 1;
+    }
+
+    fn update_link(&mut self, r: &CycleReport) {
+        if r.responses > 0 {
+            self.silent_cycles = 0;
+        } else if r.reads > 0 {
+            self.silent_cycles = self.silent_cycles.saturating_add(1);
+        }
+        let down = self.last_io_error || self.silent_cycles >= LINK_DOWN_CYCLES;
+        if down && !self.link_down {
+            self.counters.link_downs += 1;
+        }
+        self.link_down = down;
     }
 
     /// Copies a new sample into the held angles.
@@ -214,6 +260,7 @@ impl BusLoop {
                 break r;
             }
         };
+        self.update_link(&report);
         self.update_stats(&report);
         Ok(report)
     }
@@ -255,7 +302,12 @@ impl BusLoop {
             s.input_time_ns[i] = r.input_time_ns[i];
             s.input_to_wire_us[i] = u32::try_from(lat / 1000).unwrap_or(NOT_AVAILABLE_US - 1);
         }
-        s.state = bus_state(r.safety).code();
+        s.state = if self.link_down {
+            BusState::LinkDown
+        } else {
+            bus_state(r.safety)
+        }
+        .code();
     }
 
     /// The statistics after the last cycle (unstamped).
@@ -310,5 +362,120 @@ pub fn bus_state(s: SafetyState) -> BusState {
         SafetyState::Holding => BusState::Holding,
         SafetyState::MotorsOff => BusState::MotorsOff,
         _ => BusState::Running,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schedule::{ScheduleConfig, Scheduler};
+    use crate::virtual_time::{IdealServos, VirtualIo, VirtualLine};
+    use servo_fw::protocol::{Operation, Request};
+    use servo_fw::registers::Register;
+
+    /// Ideal servos behind a line that can be cut (a dead simulator, an unplugged adapter):
+    /// while cut nothing arrives, not even the echo.
+    struct Cuttable {
+        inner: IdealServos,
+        cut: bool,
+    }
+
+    impl VirtualLine for Cuttable {
+        fn send(&mut self, bytes: &[u8], t_us: u64) {
+            if !self.cut {
+                self.inner.send(bytes, t_us);
+            }
+        }
+        fn next_rx_us(&self) -> Option<u64> {
+            if self.cut {
+                None
+            } else {
+                self.inner.next_rx_us()
+            }
+        }
+        fn advance(&mut self, t_us: u64, out: &mut [u8]) -> usize {
+            if self.cut {
+                0
+            } else {
+                self.inner.advance(t_us, out)
+            }
+        }
+    }
+
+    fn rig() -> (BusLoop, VirtualIo<Cuttable>) {
+        let cfg = rt_config::Config::default();
+        let joints: Vec<_> = cfg.robot.joints_in_bus_order().collect();
+        let sc = ScheduleConfig::from_config(&cfg.bus, &cfg.safety);
+        let ids: Vec<u8> = joints.iter().map(|j| j.servo_id).collect();
+        let line = Cuttable {
+            inner: IdealServos::new(&ids, sc.baud, sc.echo == rt_config::EchoMode::Echo, 40),
+            cut: false,
+        };
+        let lp = BusLoop::new(Scheduler::new(sc, &joints).unwrap(), true);
+        (lp, VirtualIo::new(line, 1000))
+    }
+
+    fn cycle(lp: &mut BusLoop, io: &mut VirtualIo<Cuttable>, seq: u64, ev: &mut Vec<WireEvent>) {
+        let mut t = JointTargets::default();
+        t.stamp.seq = seq;
+        let mut once = Some(t);
+        lp.run_cycle(io, &mut |_| once.take(), |e| ev.push(*e))
+            .unwrap();
+    }
+
+    fn motor_enables(ev: &[WireEvent]) -> usize {
+        ev.iter()
+            .filter(|e| e.tx)
+            .filter_map(|e| Request::parse_bytes(e.frame()).ok())
+            .filter(|r| {
+                r.register == Register::MotorEnable as u8
+                    && matches!(r.op, Operation::Write(p) if p.as_slice() == [1])
+            })
+            .count()
+    }
+
+    #[test]
+    fn a_silent_line_is_link_down_never_running_and_a_reopen_reinitialises() {
+        let (mut lp, mut io) = rig();
+        let mut ev = Vec::new();
+        let mut seq = 0;
+        for _ in 0..20 {
+            seq += 1;
+            cycle(&mut lp, &mut io, seq, &mut ev);
+        }
+        assert_eq!(lp.stats().state(), Ok(BusState::Running));
+        assert!(!lp.link_down());
+
+        // The line goes dead: within LINK_DOWN_CYCLES cycles of fresh targets the bus says
+        // so, and from then on never "running".
+        io.line.cut = true;
+        let mut states = Vec::new();
+        for _ in 0..3 * LINK_DOWN_CYCLES {
+            seq += 1;
+            cycle(&mut lp, &mut io, seq, &mut ev);
+            states.push(lp.stats().state().unwrap());
+        }
+        let first_down = states
+            .iter()
+            .position(|s| *s == BusState::LinkDown)
+            .expect("link down reported");
+        assert!(first_down < LINK_DOWN_CYCLES as usize, "{states:?}");
+        assert!(states[first_down..]
+            .iter()
+            .all(|s| *s == BusState::LinkDown));
+        assert_eq!(lp.counters().link_downs, 1);
+
+        // Reopened onto servos that just powered up: targets, then motor enable again.
+        io.line.cut = false;
+        lp.on_reopened();
+        ev.clear();
+        for _ in 0..5 {
+            seq += 1;
+            cycle(&mut lp, &mut io, seq, &mut ev);
+        }
+        assert!(!lp.link_down());
+        assert_eq!(lp.stats().state(), Ok(BusState::Running));
+        assert_eq!(motor_enables(&ev), 30, "every servo re-enabled once");
+        assert_eq!(lp.counters().reopens, 1);
     }
 }

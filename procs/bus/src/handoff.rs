@@ -32,8 +32,10 @@ pub struct CycleTelemetry {
     pub stats: BusStats,
     /// The bus's error total (port, input, line and rule errors).
     pub errors: u64,
-    /// The cycle had a port error.
+    /// The cycle had a port error, or the link is down.
     pub degraded: bool,
+    /// Times the port was reopened so far.
+    pub reopens: u64,
     /// `input_time_ns` of the joint targets in use (stamped into every message).
     pub input_time_ns: u64,
 }
@@ -173,7 +175,9 @@ impl TargetSource for ShmTargets {
 
 /// Writes trace frames from the ring to `file` until `stop` is set and the ring is empty
 /// (the trace writer thread); returns the frames written. `t0_ns` (CLOCK_MONOTONIC at
-/// `t_us = 0`, the time the tap stamps frames from) goes in the header.
+/// `t_us = 0`, the time the tap stamps frames from) goes in the header; with `append` the
+/// file already has the header of a bus before this one (same `t0_ns`), and a
+/// [`trace::RESTART_MARK`] line goes first instead.
 ///
 /// # Errors
 /// The file's I/O error.
@@ -181,11 +185,18 @@ pub fn trace_writer(
     file: File,
     baud: u32,
     t0_ns: u64,
+    append: bool,
     mut rx: rtrb::Consumer<WireEvent>,
     stop: &Stop,
 ) -> io::Result<u64> {
     let mut w = BufWriter::new(file);
-    trace::write_header(&mut w, baud, Some(t0_ns))?;
+    if append {
+        // The predecessor's header stands (the opener cut a last line its death left
+        // unfinished).
+        trace::write_restart_mark(&mut w)?;
+    } else {
+        trace::write_header(&mut w, baud, Some(t0_ns))?;
+    }
     let mut frames = 0u64;
     loop {
         let mut any = false;

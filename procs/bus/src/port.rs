@@ -162,6 +162,37 @@ impl SerialLine {
 }
 
 impl SerialLine {
+    /// Reopens the line at `path` (the same path or the device now behind it) and replaces
+    /// this one; on failure this line stays as it was.
+    ///
+    /// # Errors
+    /// [`PortError`] from [`SerialLine::open`].
+    pub fn reopen(&mut self, path: &Path, baud: u32) -> Result<(), PortError> {
+        // Our own exclusive hold would refuse the new descriptor when the path still names
+        // this device; a hung-up line may refuse the ioctl, which then does not matter.
+        let _ = self._config.set_exclusive(false);
+        match SerialLine::open(path, baud) {
+            Ok(line) => {
+                *self = line;
+                Ok(())
+            }
+            Err(e) => {
+                let _ = self._config.set_exclusive(true);
+                Err(e)
+            }
+        }
+    }
+
+    /// Whether `path` now names another device than the one this line has open: the
+    /// simulator restarted and linked its new pseudo-terminal there, or a USB adapter
+    /// re-enumerated. A path that cannot be read (gone for now) counts as replaced.
+    pub fn is_replaced(&self, path: &Path) -> bool {
+        let (Ok(open), Ok(now)) = (rustix::fs::fstat(&self.file), rustix::fs::stat(path)) else {
+            return true;
+        };
+        (open.st_dev, open.st_ino, open.st_rdev) != (now.st_dev, now.st_ino, now.st_rdev)
+    }
+
     /// Writes a whole frame.
     ///
     /// # Errors

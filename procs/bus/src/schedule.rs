@@ -457,6 +457,9 @@ pub struct Scheduler {
     tap: [WireEvent; TAP_DEPTH],
     tap_head: usize,
     tap_len: usize,
+    /// The servos may have lost their state (a reopened port, a restarted simulator): the
+    /// next cycle re-enables them as after motors-off.
+    reinit: bool,
 }
 
 impl Scheduler {
@@ -546,6 +549,7 @@ impl Scheduler {
             tap: [ev; TAP_DEPTH],
             tap_head: 0,
             tap_len: 0,
+            reinit: false,
         })
     }
 
@@ -675,6 +679,9 @@ impl Scheduler {
             None => false,
         };
         self.safety = self.next_safety(now, fresh);
+        if core::mem::take(&mut self.reinit) && self.safety_running() {
+            self.safety = SafetyState::Enabling;
+        }
         self.build_plan();
         self.phase = Phase::Ready;
         self.targets_asked = None;
@@ -735,6 +742,22 @@ impl Scheduler {
             slot.state.target_counts = Some(c.counts);
         }
         Ok(true)
+    }
+
+    /// Re-initialises the servos from the next cycle on, as after motors-off: a cycle of
+    /// target writes (motors still off), then a cycle that adds the motor-enable writes. For
+    /// servos that may have lost their RAM registers: a reopened port, a restarted simulator,
+    /// a brown-out. Without targets (or with the motors off) nothing changes: those states
+    /// already write what a powered-up servo needs.
+    pub fn reinitialise(&mut self) {
+        self.reinit = true;
+    }
+
+    fn safety_running(&self) -> bool {
+        matches!(
+            self.safety,
+            SafetyState::Enabled | SafetyState::Active | SafetyState::Holding
+        )
     }
 
     fn next_safety(&self, now: u64, fresh: bool) -> SafetyState {
@@ -1296,6 +1319,7 @@ mod tests {
                     dir: if e.tx { trace::Dir::Tx } else { trace::Dir::Rx },
                     bytes: e.frame().to_vec(),
                     cycle_start: e.cycle_start,
+                    restart: false,
                 })
                 .collect();
             Trace::new(self.s().config().baud, records)

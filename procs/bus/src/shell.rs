@@ -113,16 +113,21 @@ pub fn run(args: &BusArgs) -> Result<(), NodeError> {
     }
     tracing::info!(port = %opts.port.display(), baud = opts.schedule.baud, echo = ?opts.schedule.echo,
         response_timeout_us = opts.schedule.response_timeout_us, "serial port open");
-    let t0_us = clock::now_us();
+    let mut t0_us = clock::now_us();
     let (ring, writer) = match &opts.trace {
         Some(path) => {
             let (tx, rx) = rtrb::RingBuffer::new(TRACE_RING_FRAMES);
-            let file = File::create(path).map_err(|e| NodeError::setup("trace file", e))?;
+            let (file, trace_t0_ns, appended) = open_trace(path, opts.schedule.baud, t0_us * 1000)
+                .map_err(|e| NodeError::setup("trace file", e))?;
+            t0_us = trace_t0_ns / 1000;
+            if appended {
+                tracing::info!(path = %path.display(), "appending to the trace of the bus before this one");
+            }
             let (baud, stop) = (opts.schedule.baud, Stop::new());
             let stop_w = stop.clone();
             let h = thread::Builder::new()
                 .name("bus-trace".into())
-                .spawn(move || trace_writer(file, baud, t0_us * 1000, rx, &stop_w))
+                .spawn(move || trace_writer(file, baud, trace_t0_ns, appended, rx, &stop_w))
                 .map_err(|e| NodeError::setup("trace thread", e))?;
             (Some(tx), Some((h, stop)))
         }
@@ -144,6 +149,9 @@ pub fn run(args: &BusArgs) -> Result<(), NodeError> {
         bus: BusLoop::new(sched, ring.is_some()),
         tap: TraceTap::new(ring, t0_us),
         outbox,
+        port: opts.port.clone(),
+        baud: opts.schedule.baud,
+        rs485: opts.schedule.echo == rt_config::EchoMode::Rs485,
     };
     let rt = thread::Builder::new()
         .name("bus-rt".into())
@@ -152,8 +160,21 @@ pub fn run(args: &BusArgs) -> Result<(), NodeError> {
 
     let mut feedback_tx = p.publisher::<ServoFeedback>(false)?;
     let mut stats_tx = p.publisher::<BusStats>(false)?;
+    let mut link_was_down = false;
+    let port = opts.port.clone();
     let mut publish = |telemetry: &mut rtrb::Consumer<CycleTelemetry>, health: &mut Health| {
         while let Ok(t) = telemetry.pop() {
+            // The RT thread does not log: its link transitions are reported here.
+            let down = t.stats.state == shm_types::BusState::LinkDown.code();
+            if down != link_was_down {
+                link_was_down = down;
+                if down {
+                    tracing::warn!(port = %port.display(), timeouts = t.stats.timeouts,
+                        "link down: no servo answers or the port failed; reopening the port");
+                } else {
+                    tracing::info!(port = %port.display(), reopens = t.reopens, "link up: servos answer");
+                }
+            }
             let _ = feedback_tx.publish(t.feedback, t.input_time_ns);
             let _ = stats_tx.publish(t.stats, t.input_time_ns);
             *health = Health {
@@ -211,6 +232,58 @@ pub fn run(args: &BusArgs) -> Result<(), NodeError> {
     Ok(())
 }
 
+/// Opens the trace file: a new one, or, when `path` holds the trace of a bus that ran before
+/// this one on this machine since its boot (a header with `clock=monotonic` and a `t0_ns`
+/// not after `now_ns`, at the same baud), that file for appending, so a bus restarted by the
+/// supervisor keeps what its predecessor recorded. The supervisor removes the trace when a
+/// run starts. Returns the file, the trace's `t0_ns` (the old one when appending, so times go
+/// on on one clock) and whether it appends.
+///
+/// # Errors
+/// The file's OS error.
+fn open_trace(path: &Path, baud: u32, now_ns: u64) -> std::io::Result<(File, u64, bool)> {
+    use std::io::BufRead;
+    let old_t0 = File::open(path).ok().and_then(|f| {
+        let mut first = String::new();
+        std::io::BufReader::new(f).read_line(&mut first).ok()?;
+        match crate::trace::read_header(&first)? {
+            (b, crate::trace::ClockKind::Monotonic, Some(t0)) if b == baud && t0 <= now_ns => {
+                Some(t0)
+            }
+            _ => None,
+        }
+    });
+    match old_t0 {
+        Some(t0) => {
+            let f = std::fs::OpenOptions::new()
+                .read(true)
+                .append(true)
+                .open(path)?;
+            cut_unfinished_line(&f)?;
+            Ok((f, t0, true))
+        }
+        None => Ok((File::create(path)?, now_ns, false)),
+    }
+}
+
+/// Cuts the file after its last newline: a line a killed writer left half written.
+fn cut_unfinished_line(f: &File) -> std::io::Result<()> {
+    use std::io::{Read, Seek, SeekFrom};
+    let len = f.metadata()?.len();
+    let tail = len.min(4096);
+    let mut buf = vec![0u8; tail as usize];
+    let mut r = f;
+    r.seek(SeekFrom::Start(len - tail))?;
+    r.read_exact(&mut buf)?;
+    if let Some(nl) = buf.iter().rposition(|&b| b == b'\n') {
+        let keep = len - tail + nl as u64 + 1;
+        if keep < len {
+            f.set_len(keep)?;
+        }
+    }
+    Ok(())
+}
+
 /// Everything the RT thread owns.
 struct RtThread {
     instance: Instance,
@@ -221,9 +294,35 @@ struct RtThread {
     bus: BusLoop,
     tap: TraceTap,
     outbox: Outbox,
+    /// The port to reopen when the link goes down or the path names another device.
+    port: PathBuf,
+    baud: u32,
+    rs485: bool,
 }
 
+/// While the link is up, every this many cycles the port path is checked for another device
+/// behind it (about twice a second).
+const REPLACED_CHECK_CYCLES: u32 = 50;
+/// Reopen attempts while the link is down are at least this far apart, µs.
+const REOPEN_INTERVAL_US: u64 = 200_000;
+
 impl RtThread {
+    /// Reopens the port (a failure is counted as an I/O error; the next attempt comes
+    /// [`REOPEN_INTERVAL_US`] later).
+    fn reopen(&mut self) {
+        let opened = self.io.line.reopen(&self.port, self.baud).and_then(|()| {
+            if self.rs485 {
+                self.io.line.enable_rs485()
+            } else {
+                Ok(())
+            }
+        });
+        match opened {
+            Ok(()) => self.bus.on_reopened(),
+            Err(_) => self.bus.count_io_error(),
+        }
+    }
+
     fn run(mut self) -> Result<RunSummary, NodeError> {
         // iceoryx2 ports are not Send: this thread opens its own node for its input.
         let node = ipc::create_node::<Ipc>("bus-rt", &self.instance, SignalHandlingMode::Disabled)?;
@@ -233,12 +332,23 @@ impl RtThread {
         tracing::info!(%report, "real-time set-up of the bus thread");
         let mut telemetry_dropped = 0u64;
         let end_us = self.end_ns.map(|e| e / 1000);
+        let mut since_check = 0u32;
+        let mut next_reopen_us = 0u64;
         while !self.stop.requested() {
             let tap = &mut self.tap;
             self.bus
                 .run_cycle(&mut self.io, &mut targets, |ev| tap.push(ev))
                 .map_err(|e| NodeError::run("bus scheduler", e))?;
             let now = clock::now_us();
+            since_check += 1;
+            let check = self.bus.link_down() || since_check >= REPLACED_CHECK_CYCLES;
+            if check && now >= next_reopen_us {
+                since_check = 0;
+                if self.bus.link_down() || self.io.line.is_replaced(&self.port) {
+                    next_reopen_us = now + REOPEN_INTERVAL_US;
+                    self.reopen();
+                }
+            }
             let c = self.bus.scheduler().counters();
             let mut stats = self.bus.stats();
             stats.inputs_superseded = targets.superseded;
@@ -252,7 +362,8 @@ impl RtThread {
                 feedback: self.bus.feedback(now),
                 stats,
                 errors,
-                degraded: self.bus.had_io_error(),
+                degraded: self.bus.had_io_error() || self.bus.link_down(),
+                reopens: self.bus.counters().reopens,
                 input_time_ns: self.bus.input_time_ns(),
             });
             if !posted {

@@ -72,6 +72,7 @@ fn main() {
                 stats: lp.stats(),
                 errors: u64::from(i),
                 degraded: false,
+                reopens: 0,
                 input_time_ns: lp.input_time_ns(),
             });
             assert!(posted, "the outbox is drained every cycle");

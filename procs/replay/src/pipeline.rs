@@ -324,6 +324,7 @@ pub fn record(
                     dir: if ev.tx { Dir::Tx } else { Dir::Rx },
                     bytes: ev.frame().to_vec(),
                     cycle_start: ev.cycle_start,
+                    restart: false,
                 });
                 next_line += 1;
             })

@@ -23,7 +23,8 @@ use hexapod_node::signals::{self, SignalFlag};
 use hexapod_node::{Flow, NodeError, Process};
 use shm_types::ProcessKind;
 
-use servo_fw::spline::CubicSpline;
+use servo_fw::calibration::{Calibration, CalibrationError, CalibrationPoint};
+use servo_fw::spline::{CubicSpline, SplineError};
 use servo_fw::{PidGains, ProfileKind};
 
 use crate::config::{ConfigError, PlantFile, SimConfig};
@@ -328,11 +329,40 @@ pub fn run_spline(a: &SplineArgs) -> Result<String, String> {
             .parse()
             .map_err(|_| format!("point {}: bad ADC value `{cs}`", k + 1))?;
     }
-    // Points may be given in any order of angle (NaN is rejected by the spline).
-    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let x = pts.map(|p| p.0);
-    let c = pts.map(|p| p.1);
-    let spline = CubicSpline::new(x, c).map_err(|e| e.to_string())?;
+    // Points may be given in any order of angle; errors name the points as the user
+    // numbered them (1-based, in the order given), not in sorted order.
+    let mut order: [usize; 7] = core::array::from_fn(|k| k);
+    order.sort_by(|&i, &j| pts[i].0.total_cmp(&pts[j].0));
+    let x = order.map(|k| pts[k].0);
+    let c = order.map(|k| pts[k].1);
+    let user = |j: usize| order[j] + 1;
+    let spline = CubicSpline::new(x, c).map_err(|e| match e {
+        SplineError::NotFinite(j) => format!("point {}: angle and ADC must be finite", user(j)),
+        SplineError::NotIncreasing(j) => {
+            format!("points {} and {} have the same angle", user(j - 1), user(j))
+        }
+        e => e.to_string(),
+    })?;
+    // The firmware takes only a calibration it can invert: strictly monotonic between the
+    // points (servo_fw::calibration::Calibration::new). Refuse what it would refuse.
+    let cal_points = order.map(|k| CalibrationPoint {
+        angle_rad: pts[k].0,
+        adc: pts[k].1,
+    });
+    if let Err(e) = Calibration::new(cal_points) {
+        return Err(match e {
+            CalibrationError::NotMonotonic(j) => format!(
+                "the spline is not monotonic between points {} and {} (angles {} and {} rad): \
+                 the firmware rejects this calibration; the ADC values must rise (or fall) \
+                 steadily with the angle",
+                user(j),
+                user(j + 1),
+                x[j],
+                x[j + 1]
+            ),
+            e => format!("the firmware rejects this calibration: {e}"),
+        });
+    }
     let mut out = String::from("# piece j: s_j(y) = k3 y^3 + k2 y^2 + k1 y + c_j, y = p - x_j\n");
     for j in 0..6 {
         let [k1, k2, k3] = spline.coefficients(j).unwrap_or([0.0; 3]);
@@ -462,8 +492,15 @@ mod tests {
         assert!(run(&["1:2", "2:3", "3:4", "4:5", "5:6", "6:7", "78"])
             .unwrap_err()
             .contains("ANGLE:ADC"));
-        // Two equal angles: the spline refuses.
-        assert!(run(&["1:2", "1:3", "3:4", "4:5", "5:6", "6:7", "7:8"]).is_err());
+        // Two equal angles: the spline refuses, naming the points as given.
+        let e = run(&["1:2", "3:4", "4:5", "5:6", "1:3", "6:7", "7:8"]).unwrap_err();
+        assert!(e.contains("points 1 and 5"), "{e}");
+        // Non-monotonic ADC values: the firmware's check refuses them (issue 13, defect 8),
+        // by the user's index even when the points are given out of order.
+        let e = run(&["7:8", "1:2", "2:3", "3:9", "4:5", "5:6", "6:7"]).unwrap_err();
+        assert!(e.contains("not monotonic"), "{e}");
+        // Points 2..7 in order of angle, ADC 2, 3, 9, 5, ...: the fall is at point 4 (3 rad).
+        assert!(e.contains("point"), "{e}");
     }
 
     #[test]

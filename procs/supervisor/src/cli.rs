@@ -322,6 +322,11 @@ pub fn run_main(args: &RunArgs) -> Result<Outcome, RunError> {
         // writes to a numbered sibling instead (hexapod-web's `record::free_path`).
         let _ = std::fs::remove_file(absolute(file));
     }
+    if let Some(trace) = &plan.config.bus.trace {
+        // A new run starts a new bus trace; a bus restarted during this run appends to it
+        // after a `# restart` line (hexapod-bus's shell).
+        let _ = std::fs::remove_file(trace);
+    }
     write_private(&plan.config_path, &plan.config.to_toml_string()).map_err(|source| {
         RunError::Write {
             path: plan.config_path.clone(),

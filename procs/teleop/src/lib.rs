@@ -16,6 +16,8 @@
 //! - [`server`]: the TCP shell around sessions. One controlling client; a second one is
 //!   refused (or takes over when configured). `SO_REUSEPORT`, so a new teleop instance can
 //!   listen on the same port before the old one stops: the port survives a hot swap.
+//! - [`port_claim`]: the port belongs to one instance (two process sets configured with one
+//!   port are refused, not split); its own successor in a hot swap shares it.
 //! - [`process`]: `hexapod proc teleop`, the server wired to iceoryx2, plus the demo path
 //!   source ([`demo`]) for `hexapod run --demo square`.
 //! - [`remote`]: `hexapod remote HOST:PORT`, the terminal remote (crossterm; the mouse vector
@@ -27,6 +29,7 @@
 pub mod cli;
 pub mod demo;
 pub mod node;
+pub mod port_claim;
 pub mod process;
 pub mod protocol;
 pub mod remote;

@@ -18,6 +18,7 @@ use shm_types::{BusStats, FootTargets, ProcessKind, ProcessState, TeleopCommand}
 
 use crate::demo::DemoPath;
 use crate::node::TeleopNode;
+use crate::port_claim::PortClaim;
 use crate::protocol::CommandLine;
 use crate::server::{bind_reuseport, CommandSink, Server, ServerSettings};
 use crate::status::{Status, LATENCY_WINDOW};
@@ -76,6 +77,9 @@ impl CommandSink for Publish {
     }
 }
 
+/// While a hot-swap predecessor still holds the port claim, it is retried this often, ns.
+const CLAIM_RETRY_NS: u64 = 20_000_000;
+
 /// Runs the teleop process until SIGTERM/SIGINT or `--duration`.
 ///
 /// # Errors
@@ -111,6 +115,16 @@ pub fn run(args: TeleopArgs) -> Result<(), NodeError> {
         last_command: None,
         watchdog_ns: u64::from(cfg.safety.teleop_watchdog_ms) * 1_000_000,
     };
+    // The port belongs to this instance (another one is refused; a hot-swap successor of this
+    // one shares it and takes the claim over when the predecessor has gone).
+    let mut claim = if addr.port() == 0 {
+        None
+    } else {
+        Some(
+            PortClaim::claim(addr.port(), p.instance().as_str())
+                .map_err(|e| NodeError::setup("teleop port", e))?,
+        )
+    };
     let listener = bind_reuseport(addr).map_err(|e| NodeError::setup("teleop socket", e))?;
     let mut server =
         Server::new(listener, settings).map_err(|e| NodeError::setup("teleop socket", e))?;
@@ -120,6 +134,7 @@ pub fn run(args: TeleopArgs) -> Result<(), NodeError> {
     tracing::info!(addr = %bound, demo = ?args.demo, "teleop listening");
 
     let now = hexapod_node::clock::now_ns;
+    let mut next_claim_ns = 0u64;
     p.run_until_stopped(|t, wait, health| {
         let next = sink.node.next_tick_ns();
         let wait = wait.min(std::time::Duration::from_nanos(next.saturating_sub(t)));
@@ -127,6 +142,21 @@ pub fn run(args: TeleopArgs) -> Result<(), NodeError> {
             return Flow::Fail(NodeError::run("teleop server", e));
         }
         let t = now();
+        if let Some(c) = claim.as_mut().filter(|c| !c.is_held()) {
+            if t >= next_claim_ns {
+                next_claim_ns = t + CLAIM_RETRY_NS;
+                match c.retry() {
+                    Ok(true) => tracing::info!(port = addr.port(), "teleop port claim taken over"),
+                    Ok(false) => {}
+                    // Another instance took the port in the moment between the predecessor's
+                    // exit and the retry: it refuses nobody now; say so loudly.
+                    Err(e) => {
+                        tracing::warn!(error = %e, "teleop port shared with another instance");
+                        claim = None;
+                    }
+                }
+            }
+        }
         status.last_command = sink.node.last_client();
         if let Some(msg) = sink.node.on_tick(t) {
             sink.send(msg, t);

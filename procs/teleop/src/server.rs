@@ -48,7 +48,8 @@ pub struct ServerSettings {
     pub status_period: Duration,
     /// Time a new client has to send its first line.
     pub hello_timeout: Duration,
-    /// A controlling client silent this long is disconnected (it cannot hold the robot).
+    /// A controlling client that sends no accepted command (or correct hello) this long is
+    /// disconnected, so it cannot hold the robot; rejected lines do not count.
     pub idle_timeout: Duration,
 }
 
@@ -346,12 +347,14 @@ impl Server {
                         break;
                     }
                     Ok(n) => {
-                        let before =
-                            c.session.counters().accepted + c.session.counters().rejected();
+                        // Only lines that drive (accepted commands, a correct hello)
+                        // keep the client: rejected lines do not reset the idle timer,
+                        // or garbage every few seconds would hold the robot forever.
+                        let before = (c.session.counters().accepted, c.session.authenticated());
                         c.session
                             .on_bytes(&self.read_buf[..n], now_ns, &mut self.outputs);
-                        let after = c.session.counters().accepted + c.session.counters().rejected();
-                        if after != before {
+                        let after = (c.session.counters().accepted, c.session.authenticated());
+                        if after.0 != before.0 || (after.1 && !before.1) {
                             c.last_line_ns = now_ns;
                         }
                     }

@@ -281,6 +281,38 @@ fn a_second_client_is_refused_and_a_silent_one_is_dropped() {
 }
 
 #[test]
+fn a_client_sending_only_garbage_is_dropped_at_the_idle_timeout() {
+    // Issue 13, defect 5: rejected lines used to reset the idle timer, so one bad line now
+    // and then held the robot (and every real client out) for ever.
+    let server = Running::start(|s| s.idle_timeout = Duration::from_millis(600));
+    let mut garbage = Client::connect(server.addr);
+    garbage.send(&command(1, 0.02));
+    assert_eq!(recv_seq(&server.commands), 1);
+    let t0 = Instant::now();
+    let mut seq = 1;
+    let mut dropped = false;
+    while t0.elapsed() < Duration::from_secs(10) {
+        // Rejected lines, faster than the idle timeout.
+        let _ = garbage.stream.write_all(b"not json\n");
+        thread::sleep(Duration::from_millis(150));
+        // A real client: refused while the garbage client holds the robot.
+        let mut real = Client::connect(server.addr);
+        seq += 1;
+        real.send(&command(seq, 0.02));
+        if let Ok(c) = server.commands.recv_timeout(Duration::from_millis(200)) {
+            assert_eq!(c.seq, seq);
+            dropped = true;
+            break;
+        }
+    }
+    assert!(dropped, "a client sending only rejected lines kept control");
+    drop(garbage);
+    let counters = server.stop();
+    assert_eq!(counters.timeouts, 1);
+    assert!(counters.lines.malformed >= 2, "{counters:?}");
+}
+
+#[test]
 fn take_over_mode_hands_control_to_the_newcomer() {
     let server = Running::start(|s| s.takeover = true);
     let mut first = Client::connect(server.addr);

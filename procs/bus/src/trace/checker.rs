@@ -449,6 +449,20 @@ impl Checker {
         self.start_cycle(line, t_us, &mut sink);
     }
 
+    /// A restarted bus process follows (a [`RESTART_MARK`](super::RESTART_MARK) before the
+    /// frame): it knew nothing of the frames before, so the timing state starts afresh (line
+    /// gap, per-servo busy times, a pending read), and the cycle its predecessor left
+    /// unfinished when it died is dropped, not reported as a cycle that missed servos.
+    pub fn restart(&mut self) {
+        self.last_start = None;
+        self.last_end = None;
+        self.servos = [None; 256];
+        self.pending_read = None;
+        self.cycle_servo = None;
+        self.cycle_start = None;
+        self.cycle_targets = [0; 4];
+    }
+
     /// Servo IDs written in the open (last, incomplete) cycle, as in [`CycleSeen::targets`].
     pub(super) fn open_cycle_targets(&self) -> &[u64; 4] {
         &self.cycle_targets

@@ -37,6 +37,25 @@ use std::io::{self, Write};
 pub const HEADER_PREFIX: &str = "# hexapod-bus-trace v1";
 /// The comment line before the first frame of each scheduler cycle.
 pub const CYCLE_MARK: &str = "# cycle";
+/// The comment line a restarted bus process writes before its first frame when it appends to
+/// the trace of its predecessor: what follows was sent by a bus that knows nothing of the
+/// frames before (readers and the checker start their per-servo state afresh there). Times
+/// go on on the same clock.
+pub const RESTART_MARK: &str = "# restart";
+
+/// Writes the restart mark line ([`RESTART_MARK`]).
+///
+/// # Errors
+/// The writer's error.
+pub fn write_restart_mark<W: Write>(w: &mut W) -> io::Result<()> {
+    writeln!(w, "{RESTART_MARK}")
+}
+
+/// The header of a trace file's text (its first line), if it is one: `(baud, clock,
+/// t0_ns)`. A restarted bus reads it to append on the same clock.
+pub fn read_header(first_line: &str) -> Option<(u32, ClockKind, Option<u64>)> {
+    parse_header(first_line.trim()).map(|h| (h.baud, h.clock, h.t0_ns))
+}
 
 /// Writes the cycle mark line ([`CYCLE_MARK`]).
 ///
@@ -129,6 +148,8 @@ pub struct Record {
     pub bytes: Vec<u8>,
     /// A [`CYCLE_MARK`] line precedes the frame: it is the first of a scheduler cycle.
     pub cycle_start: bool,
+    /// A [`RESTART_MARK`] line precedes the frame: the first of a restarted bus process.
+    pub restart: bool,
 }
 
 /// A parsed trace.
@@ -239,6 +260,7 @@ pub fn parse(text: &str) -> Result<Trace, TraceParseError> {
     let mut header = None;
     let mut records = Vec::new();
     let mut cycle_start = false;
+    let mut restart = false;
     for (i, raw) in text.lines().enumerate() {
         let line = i + 1;
         let l = raw.trim();
@@ -257,6 +279,8 @@ pub fn parse(text: &str) -> Result<Trace, TraceParseError> {
         if l.starts_with('#') {
             if l == CYCLE_MARK {
                 cycle_start = true;
+            } else if l == RESTART_MARK {
+                restart = true;
             }
             continue;
         }
@@ -287,6 +311,7 @@ pub fn parse(text: &str) -> Result<Trace, TraceParseError> {
             dir,
             bytes,
             cycle_start: core::mem::take(&mut cycle_start),
+            restart: core::mem::take(&mut restart),
         });
     }
     let Header { baud, clock, t0_ns } = header.ok_or(TraceParseError::MissingHeader)?;
@@ -343,6 +368,7 @@ mod tests {
                 dir: Dir::Tx,
                 bytes: vec![0xF8, 0x0A],
                 cycle_start: false,
+                restart: false,
             }]
         );
     }

@@ -108,6 +108,9 @@ pub fn check(trace: &Trace, rules: Rules) -> Summary {
             CheckEvent::Violation(v) => violations.push(v),
             CheckEvent::Cycle(c) => cycles.push(c),
         };
+        if r.restart {
+            checker.restart();
+        }
         if r.cycle_start {
             checker.begin_cycle(r.line, r.t_us, &mut sink);
         }
@@ -239,7 +242,10 @@ impl fmt::Display for Summary {
 mod tests {
     use super::*;
     use crate::trace::fixtures::{edit, good_trace, target};
-    use crate::trace::{parse, write_cycle_mark, write_frame, write_header, CYCLE_MARK};
+    use crate::trace::{
+        parse, write_cycle_mark, write_frame, write_header, write_restart_mark, CYCLE_MARK,
+        RESTART_MARK,
+    };
 
     #[test]
     fn a_good_trace_passes_with_its_cycles_counted() {
@@ -257,6 +263,44 @@ mod tests {
         assert_eq!(s.totals.target_writes, 24);
         let text = s.to_string();
         assert!(text.contains("violations: none"), "{text}");
+    }
+
+    #[test]
+    fn a_restart_mark_starts_the_timing_afresh_and_drops_the_cut_cycle() {
+        // Issue 13, defect 4: a restarted bus appends to its predecessor's trace. The
+        // predecessor died in the middle of a cycle; the new bus starts right away, closer to
+        // the last frames than the rules allow (it cannot know them).
+        let mut out = Vec::new();
+        write_header(&mut out, 1_000_000, None).unwrap();
+        let mut t = 0;
+        let cycle = |out: &mut Vec<u8>, t: &mut u64, ids: core::ops::RangeInclusive<u8>| {
+            write_cycle_mark(out).unwrap();
+            for id in ids {
+                write_frame(out, *t, Dir::Tx, &target(id, 24000)).unwrap();
+                *t += 300;
+            }
+        };
+        for _ in 0..3 {
+            cycle(&mut out, &mut t, 1..=4);
+            t += 5000;
+        }
+        cycle(&mut out, &mut t, 1..=2);
+        let killed_at = out.len();
+        t -= 200;
+        write_restart_mark(&mut out).unwrap();
+        for _ in 0..3 {
+            cycle(&mut out, &mut t, 1..=4);
+            t += 5000;
+        }
+        let text = String::from_utf8(out).unwrap();
+        let s = check(&parse(&text).unwrap(), Rules::THESIS);
+        assert!(s.passed(), "{s}");
+        assert!(s.every_servo_every_cycle(), "{s}");
+        // Without the mark the same frames break the gap rule and a cycle misses servos.
+        let mut unmarked = text[..killed_at].to_owned();
+        unmarked.push_str(&text[killed_at + RESTART_MARK.len() + 1..]);
+        let s = check(&parse(&unmarked).unwrap(), Rules::THESIS);
+        assert!(!s.passed(), "{s}");
     }
 
     #[test]

@@ -402,6 +402,65 @@ mod tests {
         }
     }
 
+    /// Ideal servos whose every byte reaches the host `delay_us` late (a USB adapter that
+    /// holds its receive buffer, a stalled host): echoes come after their timeout.
+    struct Late {
+        inner: IdealServos,
+        delay_us: u64,
+    }
+
+    impl VirtualLine for Late {
+        fn send(&mut self, bytes: &[u8], t_us: u64) {
+            self.inner.send(bytes, t_us);
+        }
+        fn next_rx_us(&self) -> Option<u64> {
+            self.inner.next_rx_us().map(|t| t + self.delay_us)
+        }
+        fn advance(&mut self, t_us: u64, out: &mut [u8]) -> usize {
+            self.inner.advance(t_us.saturating_sub(self.delay_us), out)
+        }
+    }
+
+    #[test]
+    fn late_echo_bytes_are_never_recorded_or_parsed_as_servo_bytes() {
+        // Issue 13, defect 6: the tail of a late echo and the echo of a read request were
+        // recorded as one RX frame (and fed to the response parser).
+        let cfg = rt_config::Config::default();
+        let joints: Vec<_> = cfg.robot.joints_in_bus_order().collect();
+        let mut sc = ScheduleConfig::from_config(&cfg.bus, &cfg.safety);
+        sc.echo = rt_config::EchoMode::Echo;
+        sc.echo_timeout_us = 100;
+        sc.response_timeout_us = 2000;
+        let ids: Vec<u8> = joints.iter().map(|j| j.servo_id).collect();
+        let line = Late {
+            inner: IdealServos::new(&ids, sc.baud, true, 40),
+            delay_us: 300,
+        };
+        let mut lp = BusLoop::new(Scheduler::new(sc, &joints).unwrap(), true);
+        let mut io = VirtualIo::new(line, 1000);
+        let mut ev = Vec::new();
+        for seq in 1..=20 {
+            let mut t = JointTargets::default();
+            t.stamp.seq = seq;
+            let mut once = Some(t);
+            lp.run_cycle(&mut io, &mut |_| once.take(), |e| ev.push(*e))
+                .unwrap();
+        }
+        let tx: Vec<&[u8]> = ev.iter().filter(|e| e.tx).map(|e| e.frame()).collect();
+        let echo_in_rx = ev
+            .iter()
+            .filter(|e| !e.tx)
+            .filter(|e| {
+                tx.iter()
+                    .any(|f| e.frame().windows(f.len()).any(|w| w == *f))
+            })
+            .count();
+        let c = lp.scheduler().counters();
+        assert_eq!(echo_in_rx, 0, "RX records holding a host frame's echo");
+        assert!(c.late_echo_bytes > 0, "{c:?}");
+        assert!(c.responses > 0, "the reads were still answered: {c:?}");
+    }
+
     fn rig() -> (BusLoop, VirtualIo<Cuttable>) {
         let cfg = rt_config::Config::default();
         let joints: Vec<_> = cfg.robot.joints_in_bus_order().collect();

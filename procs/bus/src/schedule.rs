@@ -39,6 +39,8 @@ const MAX_PLAN: usize = 3 * MAX_SERVOS;
 /// a whole cycle's worth, so a slow receive path (a loaded machine, a USB adapter) delays the
 /// echo check without turning late echoes into collisions.
 const ECHO_DEPTH: usize = 2 * MAX_SERVOS;
+/// Bytes of expired echoes still expected (a few frames' worth; more is forgotten).
+const LATE_ECHO_BYTES: usize = 4 * MAX_FRAME_LEN;
 /// Wire events buffered for the trace recorder between two drains.
 const TAP_DEPTH: usize = 8;
 
@@ -282,6 +284,9 @@ pub struct Counters {
     pub stray_bytes: u64,
     /// Wire events lost because the tap was not drained.
     pub tap_overruns: u64,
+    /// Bytes of echoes that came back after their echo timeout, consumed as echo (never
+    /// recorded or parsed as servo bytes).
+    pub late_echo_bytes: u64,
 }
 
 /// Summary of one completed cycle.
@@ -437,6 +442,10 @@ pub struct Scheduler {
     tx_buf: [u8; MAX_FRAME_LEN],
     echoes: [Echo; ECHO_DEPTH],
     echo_count: usize,
+    /// The bytes still owed by echoes that expired (counted as collisions): if they arrive
+    /// after all, late, they are consumed as echo, never taken for servo bytes.
+    late_echo: [u8; LATE_ECHO_BYTES],
+    late_echo_len: usize,
     rx: ResponseReceiver,
     rx_raw: [u8; 32],
     rx_raw_len: usize,
@@ -528,6 +537,8 @@ impl Scheduler {
             tx_buf: [0; MAX_FRAME_LEN],
             echoes: [echo; ECHO_DEPTH],
             echo_count: 0,
+            late_echo: [0; LATE_ECHO_BYTES],
+            late_echo_len: 0,
             rx: ResponseReceiver::default(),
             rx_raw: [0; 32],
             rx_raw_len: 0,
@@ -1091,7 +1102,34 @@ impl Scheduler {
             if !e.frame.kind.is_read() {
                 self.retry(e.frame);
             }
+            // What has not come back yet may still come, late.
+            let owed = &e.bytes[usize::from(e.got)..usize::from(e.len)];
+            if self.late_echo_len + owed.len() > LATE_ECHO_BYTES {
+                self.late_echo_len = 0;
+            }
+            if owed.len() <= LATE_ECHO_BYTES {
+                self.late_echo[self.late_echo_len..self.late_echo_len + owed.len()]
+                    .copy_from_slice(owed);
+                self.late_echo_len += owed.len();
+            }
         }
+    }
+
+    /// Consumes the leading bytes of `rest` that are the late echo owed by expired echoes,
+    /// in order; the first byte that differs ends the expectation (that echo never came).
+    fn take_late_echo<'b>(&mut self, rest: &'b [u8]) -> &'b [u8] {
+        let mut k = 0;
+        while k < rest.len() && self.late_echo_len > 0 {
+            if rest[k] != self.late_echo[0] {
+                self.late_echo_len = 0;
+                break;
+            }
+            self.late_echo.copy_within(1..self.late_echo_len, 0);
+            self.late_echo_len -= 1;
+            k += 1;
+        }
+        self.counters.late_echo_bytes += k as u64;
+        &rest[k..]
     }
 
     /// Hands the scheduler bytes read from the port at `now`.
@@ -1101,7 +1139,8 @@ impl Scheduler {
     /// while a read waits for its response go to the response receiver; any other bytes are
     /// counted as stray.
     pub fn on_rx_bytes(&mut self, bytes: &[u8], now: u64) {
-        let mut rest = bytes;
+        // Echoes that expired came first on the wire: their late bytes go before the rest.
+        let mut rest = self.take_late_echo(bytes);
         while !rest.is_empty() && self.echo_count > 0 {
             let e = &mut self.echoes[0];
             let need = usize::from(e.len - e.got);

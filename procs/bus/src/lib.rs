@@ -107,7 +107,18 @@
 //! # Traces
 //!
 //! With a trace, `TX` lines are the host's frames as sent and `RX` lines the servos'
-//! responses as received (echoes are checked, not recorded); see [`trace`].
+//! responses as received (echoes are checked, not recorded, late ones included); see
+//! [`trace`]. A bus restarted during a run appends to the run's trace after a
+//! [`trace::RESTART_MARK`] line, on the same clock origin.
+//!
+//! # Link down
+//!
+//! When no servo answers a read for [`bus_loop::LINK_DOWN_CYCLES`] cycles in a row, or the
+//! port fails, the bus publishes `BusState::LinkDown` (never "running" while no servo
+//! answers) and keeps cycling; the process reopens the port every 200 ms until servos answer,
+//! and also reopens it when the port's path names another device (a restarted simulator's new
+//! pseudo-terminal, a re-enumerated USB adapter). After a reopen the servos are
+//! re-initialised: a cycle of targets, then motor enable (`Scheduler::reinitialise`).
 
 pub mod bus_loop;
 pub mod cli;

@@ -145,7 +145,8 @@ pub struct ProcessReport {
 /// Bus statistics as shown in the status.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BusReport {
-    /// What the bus does with the servos (`waiting`, `running`, `holding`, `motors_off`).
+    /// What the bus does with the servos (`waiting`, `running`, `holding`, `motors_off`,
+    /// `link_down`: no servo answers or the port failed; the bus reopens it).
     pub state: String,
     /// Full-update cycles completed.
     pub cycles: u64,

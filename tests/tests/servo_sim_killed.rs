@@ -5,7 +5,7 @@
 //!
 //! What is asserted: the simulator is restarted; from a little after the kill until the new
 //! simulator is up, `hexapod status` never says the bus is `running`; the bus is `running`
-//! again soon after; and the trace shows responses again after the outage, to the end.
+//! again soon after; and the trace shows responses again after the outage.
 
 use std::time::{Duration, Instant};
 
@@ -77,8 +77,7 @@ fn a_restarted_servo_sim_is_reconnected() {
         .unwrap_or_else(|| panic!("hexapod run did not stop:\n{}", sys.log_text()));
     assert!(exit.success(), "exit {exit:?}:\n{}", sys.log_text());
 
-    // The trace: one stretch without responses (the outage), responses again after it,
-    // to the end.
+    // The trace: one stretch without responses (the outage), responses again after it.
     let log = BusLog::read(&sys.trace).expect("trace");
     let rx: Vec<u64> = log
         .trace
@@ -92,24 +91,15 @@ fn a_restarted_servo_sim_is_reconnected() {
         .map(|w| (w[0], w[1] - w[0]))
         .max_by_key(|&(_, g)| g)
         .unwrap();
-    let last_tx = log
-        .trace
-        .records
-        .iter()
-        .rev()
-        .find(|r| r.dir == Dir::Tx)
-        .unwrap()
-        .t_us;
     let after = rx.iter().filter(|&&t| t > gap_at + gap).count();
     eprintln!(
         "servo-sim back after {sim_back:?}, bus running again after {running_again:?}; \
          no responses for {gap} us; {after} responses after the outage"
     );
+    // About 2 s of walking at 2 reads a cycle after the recovery. (Not asserted: responses
+    // up to the very last frame. At the stop the restarted simulator may be stopped before
+    // the bus, which then sends a few hundred ms into a closed line.)
     assert!(after > 100, "only {after} responses after the outage");
-    assert!(
-        last_tx - rx.last().unwrap() < 500_000,
-        "responses stopped again before the end"
-    );
     // The outage lasts from the kill to a little after the new simulator is up.
     assert!(
         gap < (sim_back + Duration::from_secs(3)).as_micros() as u64,

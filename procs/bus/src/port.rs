@@ -170,14 +170,16 @@ impl SerialLine {
     pub fn reopen(&mut self, path: &Path, baud: u32) -> Result<(), PortError> {
         // Our own exclusive hold would refuse the new descriptor when the path still names
         // this device; a hung-up line may refuse the ioctl, which then does not matter.
-        let _ = self._config.set_exclusive(false);
+        // (serialport's flock on our old descriptor still refuses the same device: then this
+        // fails with `InUse` and the line stays; a new device behind the path opens.)
+        let _ = self.config.set_exclusive(false);
         match SerialLine::open(path, baud) {
             Ok(line) => {
                 *self = line;
                 Ok(())
             }
             Err(e) => {
-                let _ = self._config.set_exclusive(true);
+                let _ = self.config.set_exclusive(true);
                 Err(e)
             }
         }

@@ -20,6 +20,32 @@ pub enum EchoMode {
     None,
 }
 
+/// Which servo protocol the bus speaks (`[bus] protocol`, docs/PROTOCOL.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BusProtocol {
+    /// Read register 13 (protocol version) of every servo at start; use sync write and sync
+    /// read when every servo answers 2, else the thesis protocol.
+    #[default]
+    Auto,
+    /// The thesis protocol (version 1) only: one frame per servo, never a sync frame.
+    Thesis,
+    /// Sync write and sync read (version 2); the bus refuses to run when a servo does not
+    /// answer 2 at start.
+    Sync,
+}
+
+impl BusProtocol {
+    /// The name used in configuration files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BusProtocol::Auto => "auto",
+            BusProtocol::Thesis => "thesis",
+            BusProtocol::Sync => "sync",
+        }
+    }
+}
+
 /// UART bus scheduler settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -41,8 +67,14 @@ pub struct BusConfig {
     pub response_timeout_us: u32,
     /// Reads added to each cycle, rotating over the servos.
     pub reads_per_cycle: u8,
-    /// Include current reads in the rotation (else present position only).
+    /// Include current reads in the rotation (else present position only). Thesis protocol
+    /// only: a sync cycle reads positions.
     pub read_current: bool,
+    /// Servo protocol: `auto` (sync when every servo has it), `thesis` or `sync`.
+    pub protocol: BusProtocol,
+    /// With the sync protocol: a sync read of all positions every this many cycles (1: every
+    /// cycle; 0: never, a cycle is then one sync write of all targets every 2.2 ms).
+    pub sync_read_every: u8,
     /// Record every frame to this file (ARCHITECTURE.md section 8).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trace: Option<PathBuf>,

@@ -204,6 +204,18 @@ fn bus_rules() {
     );
     expect_key("[bus]\nreads_per_cycle = 31\n", "bus.reads_per_cycle");
     expect_key("[bus]\necho = \"sometimes\"\n", "bus.echo");
+    expect_key("[bus]\nprotocol = \"fast\"\n", "bus.protocol");
+    for (text, want) in [
+        ("auto", rt_config::BusProtocol::Auto),
+        ("thesis", rt_config::BusProtocol::Thesis),
+        ("sync", rt_config::BusProtocol::Sync),
+    ] {
+        let c = Config::from_toml_str(&format!("[bus]\nprotocol = \"{text}\"\n"), "t").unwrap();
+        assert_eq!(c.bus.protocol, want);
+        assert_eq!(want.as_str(), text);
+    }
+    assert_eq!(Config::default().bus.protocol, rt_config::BusProtocol::Auto);
+    assert_eq!(Config::default().bus.sync_read_every, 1);
     expect_key("[servo_sim]\nservo_count = 20\n", "servo_sim.servo_count");
     // With a real port the simulator's size does not matter.
     assert!(Config::from_toml_str(

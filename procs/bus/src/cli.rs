@@ -34,6 +34,12 @@ pub struct CheckArgs {
     /// Minimum time after any other frame before the next frame to the same servo, µs.
     #[arg(long, default_value_t = Rules::THESIS.other_busy_us)]
     pub other_busy_us: u32,
+    /// Minimum time after a sync frame before the next frame to a servo it lists, µs.
+    #[arg(long, default_value_t = Rules::THESIS.sync_busy_us)]
+    pub sync_busy_us: u32,
+    /// Minimum time from the start of one sync write to the start of the next, µs.
+    #[arg(long, default_value_t = Rules::THESIS.sync_write_period_us)]
+    pub sync_write_period_us: u32,
 }
 
 impl TraceCommand {
@@ -65,6 +71,8 @@ fn check_file(a: &CheckArgs) -> ExitCode {
         inter_frame_gap_us: a.gap_us,
         write_busy_us: a.write_busy_us,
         other_busy_us: a.other_busy_us,
+        sync_busy_us: a.sync_busy_us,
+        sync_write_period_us: a.sync_write_period_us,
     };
     let summary = trace::check(&parsed, rules);
     println!("{}: {summary}", a.file.display());

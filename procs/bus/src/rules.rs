@@ -13,6 +13,12 @@ pub fn frame_us(len: usize, baud: u32) -> u64 {
     bits.div_ceil(u64::from(baud.max(1)))
 }
 
+/// Busy time of a servo after a sync frame that lists it, µs (the firmware's
+/// `FirmwareConfig::busy_sync_us`).
+pub const SYNC_BUSY_US: u32 = 100;
+/// At most one sync write per this many µs.
+pub const SYNC_WRITE_PERIOD_US: u32 = 2200;
+
 /// The per-line and per-servo spacing rules.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Rules {
@@ -24,14 +30,24 @@ pub struct Rules {
     /// Minimum time from the end of any other frame to a servo until the start of the next
     /// frame to the same servo, µs.
     pub other_busy_us: u32,
+    /// Minimum time from the end of a sync frame listing a servo until the start of the next
+    /// frame to it, µs (protocol version 2: the servo applies its entry in this time).
+    pub sync_busy_us: u32,
+    /// Minimum time from the start of one sync write to the start of the next, µs (the
+    /// servo's control period is 2.14 ms; it takes a new target at its next control step).
+    pub sync_write_period_us: u32,
 }
 
 impl Rules {
-    /// The values of the thesis: 180 µs gap, 5 ms after a target write, 2 ms after others.
+    /// The values of the thesis: 180 µs gap, 5 ms after a target write, 2 ms after others;
+    /// and of protocol version 2 (docs/PROTOCOL.md): 100 µs after a sync frame, one sync
+    /// write per 2.2 ms.
     pub const THESIS: Rules = Rules {
         inter_frame_gap_us: 180,
         write_busy_us: 5000,
         other_busy_us: 2000,
+        sync_busy_us: SYNC_BUSY_US,
+        sync_write_period_us: SYNC_WRITE_PERIOD_US,
     };
 
     /// Busy time of a servo after a frame to it, by whether the frame wrote a target position.
@@ -56,6 +72,8 @@ impl From<&rt_config::BusConfig> for Rules {
             inter_frame_gap_us: c.inter_frame_gap_us,
             write_busy_us: c.write_busy_us,
             other_busy_us: c.other_busy_us,
+            sync_busy_us: SYNC_BUSY_US,
+            sync_write_period_us: SYNC_WRITE_PERIOD_US,
         }
     }
 }

@@ -18,14 +18,14 @@
 //! CLOCK_MONOTONIC, simulations a virtual clock). See the crate documentation for the cycle
 //! layout, the rules and the safety states.
 
-use rt_config::EchoMode;
 use rt_config::JointConfig;
+use rt_config::{BusProtocol, EchoMode};
 use servo_fw::protocol::ErrorCode;
 
 use crate::rules::{frame_us, Rules};
 use crate::trace::{CheckConfig, CheckEvent, Checker, Dir};
-pub use crate::wire::FrameKind;
-use crate::wire::{self, ResponseReceiver, RxEvent, MAX_FRAME_LEN};
+use crate::wire::{self, ResponseReceiver, RxEvent};
+pub use crate::wire::{FrameKind, MAX_FRAME_LEN};
 
 /// Most servos one bus drives: the robot's ([`shm_types::SERVOS`]).
 pub const MAX_SERVOS: usize = shm_types::SERVOS;
@@ -72,6 +72,11 @@ pub struct ScheduleConfig {
     pub motors_off_after_us: Option<u64>,
     /// Length of a cycle that has nothing to send (all targets invalid, no reads), µs.
     pub idle_cycle_us: u64,
+    /// The servo protocol to speak: `Auto` and `Sync` read every servo's protocol version
+    /// (register 13) in a first cycle, `Thesis` starts at once.
+    pub protocol: BusProtocol,
+    /// Sync protocol: a sync read of all positions every this many cycles (0: never).
+    pub sync_read_every: u8,
 }
 
 impl ScheduleConfig {
@@ -92,6 +97,8 @@ impl ScheduleConfig {
                 .motors_off_enabled
                 .then(|| u64::from(safety.motors_off_ms) * 1000),
             idle_cycle_us: 9000,
+            protocol: bus.protocol,
+            sync_read_every: bus.sync_read_every,
         }
     }
 }
@@ -114,6 +121,8 @@ impl Default for ScheduleConfig {
             hold_after_us: 100_000,
             motors_off_after_us: Some(2_000_000),
             idle_cycle_us: 9000,
+            protocol: BusProtocol::Thesis,
+            sync_read_every: 1,
         }
     }
 }
@@ -137,6 +146,14 @@ pub enum ScheduleError {
         /// Servos on the bus.
         servos: usize,
     },
+    /// `protocol = "sync"`, but a servo did not answer protocol version 2 at start.
+    SyncRefused {
+        /// The servo's bus ID.
+        id: u8,
+        /// Its answer to the read of register 13 (1 also for an old servo's error 3), `None`
+        /// for no answer.
+        version: Option<u8>,
+    },
 }
 
 impl core::fmt::Display for ScheduleError {
@@ -152,6 +169,14 @@ impl core::fmt::Display for ScheduleError {
             ScheduleError::CycleInProgress => f.write_str("a cycle is still in progress"),
             ScheduleError::TargetCount { given, servos } => {
                 write!(f, "{given} joint angles for {servos} servos")
+            }
+            ScheduleError::SyncRefused { id, version } => {
+                write!(f, "bus.protocol = \"sync\", but servo {id} ")?;
+                match version {
+                    Some(v) => write!(f, "reports protocol version {v} (register 13)")?,
+                    None => f.write_str("did not answer the read of its protocol version")?,
+                }
+                f.write_str(": it has no sync frames; use protocol = \"auto\" or \"thesis\"")
             }
         }
     }
@@ -193,12 +218,44 @@ impl SafetyState {
     }
 }
 
+/// The protocol the scheduler speaks (see [`ScheduleConfig::protocol`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum ProtocolStatus {
+    /// The first cycle: reading every servo's protocol version.
+    Probing,
+    /// The thesis protocol: one frame per servo.
+    Thesis,
+    /// Sync write and sync read.
+    Sync,
+    /// `protocol = "sync"` and a servo lacks it: no cycle runs
+    /// ([`ScheduleError::SyncRefused`]).
+    Refused {
+        /// The first servo (bus order) that did not answer version 2.
+        id: u8,
+        /// Its answer, `None` for none.
+        version: Option<u8>,
+    },
+}
+
+impl ProtocolStatus {
+    /// Short lower-case name, for status lines.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ProtocolStatus::Probing => "probing",
+            ProtocolStatus::Thesis => "thesis",
+            ProtocolStatus::Sync => "sync",
+            ProtocolStatus::Refused { .. } => "refused",
+        }
+    }
+}
+
 /// Which frame a [`Transmit`] carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FrameInfo {
-    /// Index of the servo in bus order (0 = leg 1 joint 1).
+    /// Index of the servo in bus order (0 = leg 1 joint 1; 0 for a sync frame).
     pub servo: u8,
-    /// The servo's bus ID.
+    /// The servo's bus ID (the broadcast ID for a sync frame).
     pub id: u8,
     /// What the frame does.
     pub kind: FrameKind,
@@ -297,9 +354,9 @@ pub struct CycleReport {
     pub period_us: u64,
     /// Frames sent.
     pub frames: u16,
-    /// Target-position writes sent.
+    /// Target positions sent (a sync write counts each servo it lists).
     pub target_writes: u16,
-    /// Reads sent.
+    /// Reads sent (a sync read counts each servo it lists).
     pub reads: u16,
     /// Valid responses received.
     pub responses: u16,
@@ -340,8 +397,11 @@ pub struct ServoState {
     pub error: u8,
     /// Last valid response from this servo, µs.
     pub last_response_us: Option<u64>,
-    /// Reads of this servo that timed out in a row.
+    /// Reads of this servo that timed out in a row (in a sync read: its response missing).
     pub consecutive_timeouts: u32,
+    /// Its answer to the read of the protocol version (register 13) at start: 1 or 2 (an old
+    /// servo's error 3 is 1); `None` before, without an answer, or when not read.
+    pub protocol_version: Option<u8>,
 }
 
 /// A frame seen on the wire, for the trace recorder: the host's frames as sent (`tx`), the
@@ -357,8 +417,9 @@ pub struct WireEvent {
     pub cycle_start: bool,
     /// Bytes used in `bytes`.
     pub len: u8,
-    /// The frame bytes (garbage bytes that formed no frame are recorded as they came).
-    pub bytes: [u8; 32],
+    /// The frame bytes (garbage bytes that formed no frame are recorded as they came, the
+    /// first [`MAX_FRAME_LEN`]).
+    pub bytes: [u8; MAX_FRAME_LEN],
 }
 
 impl WireEvent {
@@ -395,7 +456,16 @@ struct Echo {
 enum Phase {
     Idle,
     Ready,
-    AwaitResponse { frame: Planned, deadline: u64 },
+    AwaitResponse {
+        frame: Planned,
+        deadline: u64,
+    },
+    /// A sync read of every servo (bus order) ended at `end`; servo `next` answers next.
+    AwaitSync {
+        frame: Planned,
+        end: u64,
+        next: u8,
+    },
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -411,6 +481,7 @@ struct LastTx {
     start: u64,
     end: u64,
     servo: u8,
+    sync: bool,
 }
 
 /// The bus scheduler. See the module documentation for how to drive it.
@@ -450,6 +521,11 @@ pub struct Scheduler {
     cycle_index: u64,
     checker: Checker,
     check_pending: Option<(u64, usize, [u8; MAX_FRAME_LEN])>,
+    protocol: ProtocolStatus,
+    /// Start of the last sync write, µs.
+    last_sync_write_us: Option<u64>,
+    /// Sync cycles planned (for `sync_read_every`).
+    sync_cycles: u64,
     wire_frames: usize,
     tap_on: bool,
     /// The next transmitted frame is the first of a cycle.
@@ -503,7 +579,7 @@ impl Scheduler {
             tx: false,
             cycle_start: false,
             len: 0,
-            bytes: [0; 32],
+            bytes: [0; MAX_FRAME_LEN],
         };
         Ok(Scheduler {
             cfg,
@@ -540,6 +616,12 @@ impl Scheduler {
                 rules: cfg.rules,
             }),
             check_pending: None,
+            protocol: match cfg.protocol {
+                BusProtocol::Thesis => ProtocolStatus::Thesis,
+                BusProtocol::Auto | BusProtocol::Sync => ProtocolStatus::Probing,
+            },
+            last_sync_write_us: None,
+            sync_cycles: 0,
             wire_frames: 0,
             tap_on: false,
             tap_cycle_mark: false,
@@ -577,6 +659,11 @@ impl Scheduler {
     /// The current safety state.
     pub fn safety(&self) -> SafetyState {
         self.safety
+    }
+
+    /// The protocol in use (decided after the first cycle unless configured `thesis`).
+    pub fn protocol(&self) -> ProtocolStatus {
+        self.protocol
     }
 
     /// Turns the wire tap on or off. When on, every frame sent and every response received is
@@ -641,7 +728,7 @@ impl Scheduler {
             tx,
             cycle_start: tx && core::mem::take(&mut self.tap_cycle_mark),
             len: 0,
-            bytes: [0; 32],
+            bytes: [0; MAX_FRAME_LEN],
         };
         let n = bytes.len().min(ev.bytes.len());
         ev.bytes[..n].copy_from_slice(&bytes[..n]);
@@ -669,6 +756,9 @@ impl Scheduler {
     ) -> Result<(), ScheduleError> {
         if self.phase != Phase::Idle {
             return Err(ScheduleError::CycleInProgress);
+        }
+        if let ProtocolStatus::Refused { id, version } = self.protocol {
+            return Err(ScheduleError::SyncRefused { id, version });
         }
         let fresh = match targets {
             Some(t) => self.take_targets(now, t)?,
@@ -767,6 +857,11 @@ impl Scheduler {
     /// frame (read or motor enable) of servo s right after the primary of servo (s + K) mod n,
     /// where K primaries are enough to cover s's busy window after its primary.
     fn build_plan(&mut self) {
+        match self.protocol {
+            ProtocolStatus::Probing => return self.build_probe_plan(),
+            ProtocolStatus::Sync => return self.build_sync_plan(),
+            ProtocolStatus::Thesis | ProtocolStatus::Refused { .. } => {}
+        }
         let n = self.n;
         let motors_off = matches!(self.safety, SafetyState::NoTargets | SafetyState::MotorsOff);
         let primary_kind = |slot: &ServoSlot| -> Option<FrameKind> {
@@ -806,7 +901,7 @@ impl Scheduler {
         } else {
             FrameKind::Target(0)
         };
-        let dur = frame_us(sample.request_len(), self.cfg.baud);
+        let dur = frame_us(sample.request_len(1), self.cfg.baud);
         let slot_us = dur + u64::from(self.cfg.rules.inter_frame_gap_us);
         let busy = self.cfg.rules.busy_us(sample.is_target_write());
         let k = ((busy + dur).div_ceil(slot_us.max(1)) as usize).saturating_sub(1) % n;
@@ -821,6 +916,40 @@ impl Scheduler {
             if let Some(kind) = extras[s] {
                 self.push_plan(s, kind, 0);
             }
+        }
+    }
+
+    /// The first cycle of `auto` and `sync`: a read of register 13 of every servo.
+    fn build_probe_plan(&mut self) {
+        self.plan_len = 0;
+        self.next = 0;
+        for p in 0..self.n {
+            self.push_plan(p, FrameKind::ReadProtocol, 0);
+        }
+    }
+
+    /// A sync cycle: one sync write (all targets; motor enable 0 with the motors off), a sync
+    /// read of all positions every `sync_read_every` cycles, and in the second cycle of
+    /// re-enabling a sync write of motor enable 1 (at least 2.2 ms after the targets).
+    fn build_sync_plan(&mut self) {
+        self.plan_len = 0;
+        self.next = 0;
+        let motors_off = matches!(self.safety, SafetyState::NoTargets | SafetyState::MotorsOff);
+        let any_target = self.servos[..self.n]
+            .iter()
+            .any(|s| s.state.target_counts.is_some());
+        if motors_off {
+            self.push_plan(0, FrameKind::SyncMotorEnable(false), 0);
+        } else if any_target {
+            self.push_plan(0, FrameKind::SyncTargets, 0);
+        }
+        let every = u64::from(self.cfg.sync_read_every);
+        if every > 0 && self.sync_cycles.is_multiple_of(every) {
+            self.push_plan(0, FrameKind::SyncReadPosition, 0);
+        }
+        self.sync_cycles += 1;
+        if self.safety == SafetyState::Enabled && any_target {
+            self.push_plan(0, FrameKind::SyncMotorEnable(true), 0);
         }
     }
 
@@ -874,12 +1003,50 @@ impl Scheduler {
             self.phase = Phase::Ready;
             self.retry(frame);
         }
+        if let Phase::AwaitSync { frame, end, next } = self.phase {
+            let mut k = usize::from(next);
+            while k < self.n && now >= self.sync_deadline(end, k) {
+                self.sync_missing(k);
+                k += 1;
+            }
+            if k < self.n {
+                self.phase = Phase::AwaitSync {
+                    frame,
+                    end,
+                    next: k as u8,
+                };
+                return Action::WaitRx {
+                    deadline: self.sync_deadline(end, k),
+                };
+            }
+            // The last servos' responses are missing: the line is free at the deadline.
+            self.flush_rx_garbage(now);
+            self.line_free_us = Some(now.max(self.rx_floor_us));
+            self.phase = Phase::Ready;
+        }
         match self.phase {
             Phase::Idle => Action::Idle,
             // Still waiting (only reachable if the deadline handling above changes).
             Phase::AwaitResponse { deadline, .. } => Action::WaitRx { deadline },
+            Phase::AwaitSync { end, next, .. } => Action::WaitRx {
+                deadline: self.sync_deadline(end, usize::from(next)),
+            },
             Phase::Ready => self.poll_ready(now),
         }
+    }
+
+    /// The k-th response of a sync read that ended at `end` must be complete by this time:
+    /// the response timeout (which covers the response delay and the response) plus k slots.
+    fn sync_deadline(&self, end: u64, k: usize) -> u64 {
+        end + u64::from(self.cfg.response_timeout_us)
+            + k as u64 * wire::sync_position_slot_us(self.cfg.baud)
+    }
+
+    /// Servo `k`'s response of a sync read is missing: counted as a read timeout.
+    fn sync_missing(&mut self, k: usize) {
+        self.counters.timeouts += 1;
+        let st = &mut self.servos[k].state;
+        st.consecutive_timeouts = st.consecutive_timeouts.saturating_add(1);
     }
 
     fn earliest_echo_deadline(&self) -> Option<u64> {
@@ -902,7 +1069,19 @@ impl Scheduler {
         let f = self.plan[self.next];
         let slot = &self.servos[usize::from(f.servo)];
         let gap = u64::from(self.cfg.rules.inter_frame_gap_us);
-        let earliest = self.line_free_us.map_or(0, |t| t + gap).max(slot.ready_at);
+        let mut earliest = self.line_free_us.map_or(0, |t| t + gap);
+        if f.kind.is_sync() {
+            // A sync frame lists every servo (a sync write of targets those that have one):
+            // each must be ready, and sync writes keep their period.
+            for s in &self.servos[..self.n] {
+                earliest = earliest.max(s.ready_at);
+            }
+            if let (true, Some(t)) = (f.kind.is_sync_write(), self.last_sync_write_us) {
+                earliest = earliest.max(t + u64::from(self.cfg.rules.sync_write_period_us));
+            }
+        } else {
+            earliest = earliest.max(slot.ready_at);
+        }
         if now < earliest {
             return match self.earliest_echo_deadline() {
                 Some(_) => Action::WaitRx { deadline: earliest },
@@ -918,8 +1097,41 @@ impl Scheduler {
         if let (FrameKind::Target(_), Some(c)) = (f.kind, slot.state.target_counts) {
             f.kind = FrameKind::Target(c);
         }
-        let id = slot.state.id;
-        let len = wire::emit(id, f.kind, &mut self.tx_buf);
+        let n = self.n;
+        let (id, len, listed) = if f.kind.is_sync() {
+            let servos = &self.servos[..n];
+            let buf = &mut self.tx_buf;
+            let (len, listed) = match f.kind {
+                FrameKind::SyncReadPosition => {
+                    let mut ids = [0u8; MAX_SERVOS];
+                    for (d, s) in ids.iter_mut().zip(servos) {
+                        *d = s.state.id;
+                    }
+                    (wire::emit_sync_read(&ids[..n], buf), n)
+                }
+                FrameKind::SyncMotorEnable(false) => {
+                    let entries = servos.iter().map(|s| (s.state.id, 0));
+                    (wire::emit_sync_write(f.kind, entries, buf), n)
+                }
+                _ => {
+                    // Targets, or motor enable 1 of the servos that have a target.
+                    let entries = servos
+                        .iter()
+                        .filter_map(|s| s.state.target_counts.map(|c| (s.state.id, c)));
+                    let listed = entries.clone().count();
+                    (wire::emit_sync_write(f.kind, entries, buf), listed)
+                }
+            };
+            (wire::BROADCAST_ID, len, listed)
+        } else {
+            let id = slot.state.id;
+            (id, wire::emit(id, f.kind, &mut self.tx_buf), 1)
+        };
+        if len == 0 {
+            // Nothing to send (a sync write whose servos all lost their targets): skip it.
+            self.next += 1;
+            return Action::WaitUntil(now);
+        }
         let end = now + frame_us(len, self.cfg.baud);
         self.next += 1;
         self.counters.frames_tx += 1;
@@ -932,8 +1144,8 @@ impl Scheduler {
         }
         self.cycle.frames = self.cycle.frames.saturating_add(1);
         match f.kind {
-            FrameKind::Target(_) => {
-                self.cycle.target_writes = self.cycle.target_writes.saturating_add(1);
+            FrameKind::Target(_) | FrameKind::SyncTargets => {
+                self.cycle.target_writes = self.cycle.target_writes.saturating_add(listed as u16);
                 if self.input_time_ns != 0 && self.input_time_ns != self.wire_input_ns {
                     // The first target write that carries this input.
                     self.wire_input_ns = self.input_time_ns;
@@ -946,18 +1158,33 @@ impl Scheduler {
                     self.cycle.inputs_on_wire = self.cycle.inputs_on_wire.saturating_add(1);
                 }
             }
-            FrameKind::ReadPosition | FrameKind::ReadCurrent => {
-                self.cycle.reads = self.cycle.reads.saturating_add(1);
+            FrameKind::ReadPosition
+            | FrameKind::ReadCurrent
+            | FrameKind::ReadProtocol
+            | FrameKind::SyncReadPosition => {
+                self.cycle.reads = self.cycle.reads.saturating_add(listed as u16);
             }
-            FrameKind::MotorEnable(_) => {}
+            FrameKind::MotorEnable(_) | FrameKind::SyncMotorEnable(_) => {}
         }
-        let busy = self.cfg.rules.busy_us(f.kind.is_target_write());
-        self.servos[usize::from(f.servo)].ready_at = end + busy;
+        let sync = f.kind.is_sync();
+        if sync {
+            let ready = end + u64::from(self.cfg.rules.sync_busy_us);
+            for s in &mut self.servos[..n] {
+                s.ready_at = s.ready_at.max(ready);
+            }
+            if f.kind.is_sync_write() {
+                self.last_sync_write_us = Some(now);
+            }
+        } else {
+            let busy = self.cfg.rules.busy_us(f.kind.is_target_write());
+            self.servos[usize::from(f.servo)].ready_at = end + busy;
+        }
         self.line_free_us = Some(end);
         self.last_tx = Some(LastTx {
             start: now,
             end,
             servo: f.servo,
+            sync,
         });
         if self.cfg.echo == EchoMode::Echo {
             self.push_echo(len, end, f);
@@ -967,9 +1194,17 @@ impl Scheduler {
             self.rx.reset();
             self.rx_raw_len = 0;
             self.rx_floor_us = end;
-            self.phase = Phase::AwaitResponse {
-                frame: f,
-                deadline: end + u64::from(self.cfg.response_timeout_us),
+            self.phase = if sync {
+                Phase::AwaitSync {
+                    frame: f,
+                    end,
+                    next: 0,
+                }
+            } else {
+                Phase::AwaitResponse {
+                    frame: f,
+                    deadline: end + u64::from(self.cfg.response_timeout_us),
+                }
             };
         }
         self.flush_check();
@@ -988,8 +1223,28 @@ impl Scheduler {
         })
     }
 
+    /// After the probe cycle: sync when every servo answered version 2; else the thesis
+    /// protocol (`auto`) or a refusal (`sync`).
+    fn decide_protocol(&mut self) {
+        let lacking = self.servos[..self.n]
+            .iter()
+            .map(|s| s.state)
+            .find(|s| s.protocol_version != Some(2));
+        self.protocol = match (lacking, self.cfg.protocol) {
+            (None, _) => ProtocolStatus::Sync,
+            (Some(_), BusProtocol::Auto | BusProtocol::Thesis) => ProtocolStatus::Thesis,
+            (Some(s), BusProtocol::Sync) => ProtocolStatus::Refused {
+                id: s.id,
+                version: s.protocol_version,
+            },
+        };
+    }
+
     fn finish_cycle(&mut self, now: u64) -> CycleReport {
         self.phase = Phase::Idle;
+        if self.protocol == ProtocolStatus::Probing {
+            self.decide_protocol();
+        }
         self.counters.cycles += 1;
         self.cycle_index += 1;
         if !self.cycle_started {
@@ -1014,8 +1269,16 @@ impl Scheduler {
             return;
         }
         let d = t - last.start;
-        let slot = &mut self.servos[usize::from(last.servo)];
-        slot.ready_at += d;
+        if last.sync {
+            for s in &mut self.servos[..self.n] {
+                s.ready_at += d;
+            }
+            if self.last_sync_write_us == Some(last.start) {
+                self.last_sync_write_us = Some(t);
+            }
+        } else {
+            self.servos[usize::from(last.servo)].ready_at += d;
+        }
         if self.line_free_us == Some(last.end) {
             self.line_free_us = Some(last.end + d);
         }
@@ -1023,6 +1286,14 @@ impl Scheduler {
             self.phase = Phase::AwaitResponse {
                 frame,
                 deadline: deadline + d,
+            };
+            self.rx_floor_us += d;
+        }
+        if let Phase::AwaitSync { frame, end, next } = self.phase {
+            self.phase = Phase::AwaitSync {
+                frame,
+                end: end + d,
+                next,
             };
             self.rx_floor_us += d;
         }
@@ -1104,6 +1375,24 @@ impl Scheduler {
         if rest.is_empty() {
             return;
         }
+        if let Phase::AwaitSync { .. } = self.phase {
+            for (i, &b) in rest.iter().enumerate() {
+                if self.rx_raw_len < self.rx_raw.len() {
+                    self.rx_raw[self.rx_raw_len] = b;
+                    self.rx_raw_len += 1;
+                }
+                match self.rx.push(b) {
+                    None => {}
+                    Some(RxEvent::CrcError) => self.counters.crc_errors += 1,
+                    Some(RxEvent::Frame(r)) if self.accept_sync_response(r, now) => {
+                        self.counters.stray_bytes += (rest.len() - i - 1) as u64;
+                        return;
+                    }
+                    Some(RxEvent::Frame(_)) => {}
+                }
+            }
+            return;
+        }
         let Phase::AwaitResponse { frame, .. } = self.phase else {
             self.counters.stray_bytes += rest.len() as u64;
             return;
@@ -1125,9 +1414,44 @@ impl Scheduler {
         }
     }
 
-    /// Handles a parsed response while `frame` waits; true when it ends the wait.
-    fn accept_response(&mut self, frame: Planned, r: wire::Reply, now: u64) -> bool {
-        let frame_len = r.frame_len;
+    /// Handles a parsed response of the sync read; true when it was the last one.
+    fn accept_sync_response(&mut self, r: wire::Reply, now: u64) -> bool {
+        let end = self.record_response(r.frame_len, now);
+        let Phase::AwaitSync {
+            frame,
+            end: req_end,
+            next,
+        } = self.phase
+        else {
+            return true;
+        };
+        let k0 = usize::from(next);
+        let Some(j) = (k0..self.n).find(|&j| self.servos[j].state.id == r.id) else {
+            // Not a servo that is still to answer (a repeat, or an unknown ID).
+            self.counters.bad_responses += 1;
+            return false;
+        };
+        for k in k0..j {
+            // Its slot passed without its response.
+            self.sync_missing(k);
+        }
+        self.apply_response(j, FrameKind::SyncReadPosition, &r, now);
+        if j + 1 < self.n {
+            self.phase = Phase::AwaitSync {
+                frame,
+                end: req_end,
+                next: (j + 1) as u8,
+            };
+            return false;
+        }
+        self.line_free_us = Some(now.max(end));
+        self.phase = Phase::Ready;
+        true
+    }
+
+    /// Records the response bytes of the current window (and any garbage before them) to
+    /// the checker and the tap; returns the response's end on the wire.
+    fn record_response(&mut self, frame_len: usize, now: u64) -> u64 {
         let baud = self.cfg.baud;
         // Times: the bytes of this window ended now; they started no earlier than the end
         // of what was recorded before in this window (or the request's end).
@@ -1147,23 +1471,45 @@ impl Scheduler {
         let end = start + frame_us(raw_len - glen, baud);
         self.rx_floor_us = end;
         self.rx_raw_len = 0;
+        end
+    }
 
+    /// Handles a parsed response while `frame` waits; true when it ends the wait.
+    fn accept_response(&mut self, frame: Planned, r: wire::Reply, now: u64) -> bool {
+        let end = self.record_response(r.frame_len, now);
         let idx = usize::from(frame.servo);
         if r.id != self.servos[idx].state.id {
             // Another servo answered: keep waiting for the right one.
             self.counters.bad_responses += 1;
             return false;
         }
+        self.apply_response(idx, frame.kind, &r, now);
+        self.line_free_us = Some(now.max(end));
+        self.phase = Phase::Ready;
+        if r.error == ErrorCode::Crc {
+            self.retry(frame);
+        }
+        true
+    }
+
+    /// Applies servo `idx`'s response to a read of `kind` to its state and the counters.
+    fn apply_response(&mut self, idx: usize, kind: FrameKind, r: &wire::Reply, now: u64) {
         let st = &mut self.servos[idx].state;
         st.error = r.error as u8;
         st.last_response_us = Some(now);
         st.consecutive_timeouts = 0;
-        let want = frame.kind.response_data_len();
+        let want = kind.response_data_len();
         let data = r.data.as_slice();
         let mut ok = r.error == ErrorCode::None && data.len() == want;
+        if kind == FrameKind::ReadProtocol && r.error == ErrorCode::InvalidRequest {
+            // An old servo does not know register 13: the thesis protocol.
+            st.protocol_version = Some(1);
+            ok = true;
+        }
         if data.len() == want {
-            match frame.kind {
-                FrameKind::ReadPosition => {
+            match kind {
+                FrameKind::ReadProtocol => st.protocol_version = Some(data[0]),
+                FrameKind::ReadPosition | FrameKind::SyncReadPosition => {
                     st.position_counts = Some(u16::from_le_bytes([data[0], data[1]]));
                     st.position_at_us = now;
                 }
@@ -1185,12 +1531,6 @@ impl Scheduler {
         } else {
             self.counters.bad_responses += 1;
         }
-        self.line_free_us = Some(now.max(end));
-        self.phase = Phase::Ready;
-        if r.error == ErrorCode::Crc {
-            self.retry(frame);
-        }
-        true
     }
 
     /// On a timeout: records the bytes that formed no frame.
@@ -1237,9 +1577,13 @@ mod tests {
 
     impl Rig {
         fn new(cfg: ScheduleConfig, faults: Faults) -> Self {
-            let s = Scheduler::new(cfg, &joints()).unwrap();
             let line = IdealServos::new(&ids(), cfg.baud, cfg.echo == EchoMode::Echo, 40)
                 .with_faults(faults);
+            Rig::with_line(cfg, line)
+        }
+
+        fn with_line(cfg: ScheduleConfig, line: IdealServos) -> Self {
+            let s = Scheduler::new(cfg, &joints()).unwrap();
             Rig {
                 lp: crate::bus_loop::BusLoop::new(s, true),
                 io: VirtualIo::new(line, 1000),
@@ -1626,5 +1970,179 @@ mod tests {
         assert!(writes.iter().any(|w| w.frame()[8..10] == new_counts[..]));
         let summary = trace::check(&rig.trace(), Rules::THESIS);
         assert!(summary.passed(), "{summary}");
+    }
+
+    fn sync(read_every: u8) -> ScheduleConfig {
+        ScheduleConfig {
+            protocol: BusProtocol::Auto,
+            sync_read_every: read_every,
+            ..ScheduleConfig::default()
+        }
+    }
+
+    /// The probe cycle and the two cycles of enabling; returns the rig in `Active`.
+    fn started(cfg: ScheduleConfig, faults: Faults) -> Rig {
+        let mut rig = Rig::new(cfg, faults);
+        let probe = rig.cycle(Some(true));
+        assert_eq!(probe.reads, 30, "{probe:?}");
+        assert_eq!(probe.target_writes, 0);
+        assert_eq!(rig.s().protocol(), ProtocolStatus::Sync);
+        assert!(rig.s().servos().all(|s| s.protocol_version == Some(2)));
+        rig.cycle(Some(true)); // enabling
+        rig.cycle(Some(true)); // enabled
+        rig
+    }
+
+    #[test]
+    fn sync_cycles_write_all_targets_in_one_frame_and_read_all_positions() {
+        let mut rig = started(sync(1), Faults::default());
+        let mut periods = Vec::new();
+        for _ in 0..6 {
+            let before = rig.io.now_us;
+            let r = rig.cycle(Some(true));
+            assert_eq!(r.safety, SafetyState::Active);
+            assert_eq!((r.frames, r.target_writes, r.reads), (2, 30, 30), "{r:?}");
+            assert_eq!(r.responses, 30);
+            periods.push(r.period_us);
+            // Every servo's position is from this cycle.
+            assert!(rig.s().servos().all(|s| s.position_at_us > before));
+        }
+        // 1000 µs sync write, 180 µs gap, 400 µs sync read, 40 µs delay + 30 slots of
+        // 130 µs (the last response 110 µs), 180 µs gap.
+        assert!(periods[1..].iter().all(|&p| p == 5680), "{periods:?}");
+        let c = rig.s().counters();
+        assert_eq!((c.rule_violations, c.collisions, c.timeouts), (0, 0, 0));
+        let summary = trace::check(&rig.trace(), Rules::THESIS);
+        assert!(summary.passed(), "{summary}");
+        assert!(summary.every_servo_every_cycle(), "{summary}");
+        assert_eq!(summary.totals.violations, 0, "{summary}");
+    }
+
+    #[test]
+    fn sync_cycles_without_reads_write_every_target_every_2_2_ms() {
+        let mut rig = started(sync(0), Faults::default());
+        let mut periods = Vec::new();
+        for _ in 0..6 {
+            let r = rig.cycle(Some(true));
+            assert_eq!((r.frames, r.target_writes, r.reads), (1, 30, 0), "{r:?}");
+            periods.push(r.period_us);
+        }
+        assert!(periods[1..].iter().all(|&p| p == 2200), "{periods:?}");
+        // Every third cycle reads.
+        let mut rig = started(sync(3), Faults::default());
+        let reads: Vec<u16> = (0..6).map(|_| rig.cycle(Some(true)).reads).collect();
+        assert_eq!(reads.iter().filter(|&&r| r == 30).count(), 2, "{reads:?}");
+        let summary = trace::check(&rig.trace(), Rules::THESIS);
+        assert!(summary.passed(), "{summary}");
+        assert_eq!(rig.s().counters().rule_violations, 0);
+    }
+
+    #[test]
+    fn a_silent_servo_misses_its_slot_and_the_others_keep_theirs() {
+        // Silent after the start (silent at the start, `auto` would choose the thesis).
+        let mut rig = started(sync(1), Faults::default());
+        rig.io.line.set_faults(Faults {
+            silent_id: Some(7),
+            ..Faults::default()
+        });
+        let t0 = rig.s().counters().timeouts;
+        for _ in 0..4 {
+            let r = rig.cycle(Some(true));
+            assert_eq!(r.responses, 29, "{r:?}");
+        }
+        let c = rig.s().counters();
+        assert_eq!(c.timeouts - t0, 4);
+        let silent = rig.s().servos().position(|s| s.id == 7).unwrap();
+        for (i, st) in rig.s().servos().enumerate() {
+            let want = if i == silent { 4 } else { 0 };
+            assert!(st.consecutive_timeouts >= want, "servo {i}: {st:?}");
+            if i != silent {
+                assert_eq!(st.consecutive_timeouts, 0);
+            }
+        }
+        assert_eq!(c.rule_violations, 0);
+        let summary = trace::check(&rig.trace(), Rules::THESIS);
+        assert!(summary.passed(), "{summary}");
+    }
+
+    #[test]
+    fn old_servos_keep_the_thesis_protocol_or_refuse_sync() {
+        let line = || IdealServos::new(&ids(), 1_000_000, true, 40).with_protocol(1);
+        let mut rig = Rig::with_line(sync(1), line());
+        rig.cycle(Some(true));
+        assert_eq!(rig.s().protocol(), ProtocolStatus::Thesis);
+        assert!(rig.s().servos().all(|s| s.protocol_version == Some(1)));
+        rig.cycle(Some(true));
+        rig.cycle(Some(true));
+        let r = rig.cycle(Some(true));
+        assert_eq!((r.frames, r.target_writes), (32, 30), "{r:?}");
+
+        let cfg = ScheduleConfig {
+            protocol: BusProtocol::Sync,
+            ..sync(1)
+        };
+        let mut rig = Rig::with_line(cfg, line());
+        rig.cycle(Some(true));
+        let id = ids()[0];
+        assert_eq!(
+            rig.s().protocol(),
+            ProtocolStatus::Refused {
+                id,
+                version: Some(1)
+            }
+        );
+        let mut none = |_| None;
+        let e = rig
+            .lp
+            .run_cycle(&mut rig.io, &mut none, |_| {})
+            .unwrap_err();
+        assert_eq!(
+            e,
+            ScheduleError::SyncRefused {
+                id,
+                version: Some(1)
+            }
+        );
+        assert!(e.to_string().contains("protocol version 1"), "{e}");
+
+        // `thesis` never probes.
+        let cfg = ScheduleConfig {
+            protocol: BusProtocol::Thesis,
+            ..sync(1)
+        };
+        let mut rig = Rig::new(cfg, Faults::default());
+        let r = rig.cycle(Some(true));
+        assert_eq!(rig.s().protocol(), ProtocolStatus::Thesis);
+        assert_eq!(r.target_writes, 30);
+    }
+
+    #[test]
+    fn the_sync_write_carries_targets_that_arrive_just_before_it() {
+        let mut rig = started(sync(1), Faults::default());
+        rig.cycle(Some(true));
+        // A new sample arrives after the cycle start, before the sync write is sent: the
+        // scheduler asks for the latest targets right before the frame.
+        rig.seq += 1;
+        rig.angles = vec![0.3; 30];
+        let mut pending = Some(rig.sample(1));
+        let mut calls = 0;
+        let before = rig.events.len();
+        let r = rig.cycle_with(move |_| {
+            calls += 1;
+            if calls == 2 {
+                pending.take()
+            } else {
+                None
+            }
+        });
+        assert_eq!(r.target_writes, 30);
+        let w = rig.events[before..].iter().find(|e| e.tx).unwrap();
+        assert_eq!(w.frame()[5], 2, "a sync write");
+        let first = joints()[0].theta_to_counts(0.3).counts.to_le_bytes();
+        assert_eq!(&w.frame()[9..11], &first[..], "{w:?}");
+        for j in joints() {
+            let want = j.theta_to_counts(0.3).counts;
+            assert_eq!(rig.io.line.target_of(j.servo_id), Some(want));
+        }
     }
 }

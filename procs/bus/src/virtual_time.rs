@@ -11,7 +11,9 @@
 //! every read after a fixed delay, optional faults); the servo simulator's `BusSim` (crate
 //! `hexapod-servo-sim`) is the full model with the real firmware, adapted the same way.
 
-use servo_fw::protocol::{Direction, ErrorCode, Operation, Payload, Receiver, Request, Response};
+use servo_fw::protocol::{
+    self, AnyRequest, Direction, ErrorCode, Operation, Payload, Receiver, Request, Response,
+};
 use servo_fw::registers::Register;
 
 use rustix::io::Errno;
@@ -91,6 +93,10 @@ pub struct Faults {
 /// Ideal servos on an ideal 1-wire line: every host byte is echoed at the end of its stop
 /// bit; a read addressed to a known ID is answered `response_delay_us` after the request
 /// ended, with the last written target as the present position and a fixed current.
+///
+/// They speak protocol version 2 (register 13 reads 2; sync writes are applied, the k-th
+/// servo of a sync read answers at `response_delay_us` + k × slot) unless made old servos
+/// with [`IdealServos::with_protocol`]`(1)` (error 3 to register 13, sync frames ignored).
 #[derive(Debug, Clone)]
 pub struct IdealServos {
     baud: u32,
@@ -105,6 +111,7 @@ pub struct IdealServos {
     host_free_us: u64,
     responses: u32,
     frames: u32,
+    protocol: u8,
     /// Frames each servo received, by index of `ids`.
     pub frames_per_servo: Vec<u32>,
 }
@@ -125,6 +132,7 @@ impl IdealServos {
             host_free_us: 0,
             responses: 0,
             frames: 0,
+            protocol: 2,
             frames_per_servo: vec![0; ids.len()],
         }
     }
@@ -132,6 +140,17 @@ impl IdealServos {
     /// Sets the faults to inject.
     pub fn with_faults(mut self, faults: Faults) -> Self {
         self.faults = faults;
+        self
+    }
+
+    /// Changes the faults to inject from now on.
+    pub fn set_faults(&mut self, faults: Faults) {
+        self.faults = faults;
+    }
+
+    /// Sets the protocol version of every servo: 2 (the default) or 1 (old servos).
+    pub fn with_protocol(mut self, version: u8) -> Self {
+        self.protocol = version;
         self
     }
 
@@ -150,6 +169,11 @@ impl IdealServos {
             return;
         };
         self.frames_per_servo[i] += 1;
+        self.answer(i, req, t_end, 0);
+    }
+
+    /// Servo `i`'s answer to `req`, starting no earlier than `extra_us` after its delay.
+    fn answer(&mut self, i: usize, req: Request, t_end: u64, extra_us: u64) {
         let data = match req.op {
             Operation::Write(p) => {
                 if req.register == Register::TargetPosition as u8 && p.len() == 2 {
@@ -165,11 +189,23 @@ impl IdealServos {
             Operation::Read { .. } if req.register == Register::Current as u8 => {
                 Payload::from_f32(0.25)
             }
+            Operation::Read { .. } if req.register == Register::ProtocolVersion as u8 => {
+                if self.protocol >= 2 {
+                    Payload::from_u8(self.protocol)
+                } else {
+                    Payload::EMPTY
+                }
+            }
             Operation::Read { .. } => return,
+        };
+        let error = if data.is_empty() {
+            ErrorCode::InvalidRequest
+        } else {
+            ErrorCode::None
         };
         let r = Response {
             id: req.id,
-            error: ErrorCode::None,
+            error,
             data,
         };
         let mut buf = [0u8; 16];
@@ -179,7 +215,7 @@ impl IdealServos {
         if k > 0 && self.responses.is_multiple_of(k) {
             buf[n - 3] ^= 0x5A;
         }
-        let start = (t_end + self.response_delay_us).max(self.host_free_us);
+        let start = (t_end + self.response_delay_us + extra_us).max(self.host_free_us);
         let b = self.byte_us();
         for (j, &byte) in buf[..n].iter().enumerate() {
             self.queue.push_back((start + (j as u64 + 1) * b, byte));
@@ -209,10 +245,37 @@ impl VirtualLine for IdealServos {
         let end = start + bytes.len() as u64 * b;
         self.host_free_us = end;
         for &byte in bytes {
-            if let Some(f) = self.rx.push(byte) {
-                if let Ok(req) = Request::parse_bytes(f) {
-                    self.respond(req, end);
+            let Some(f) = self.rx.push(byte) else {
+                continue;
+            };
+            let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+            let len = f.len().min(buf.len());
+            buf[..len].copy_from_slice(&f[..len]);
+            match AnyRequest::parse_bytes(&buf[..len]) {
+                Ok(AnyRequest::Single(req)) => self.respond(req, end),
+                Ok(AnyRequest::SyncWrite(w)) if self.protocol >= 2 => {
+                    for (id, data) in w.entries() {
+                        let Some(i) = self.ids.iter().position(|&x| x == id) else {
+                            continue;
+                        };
+                        self.frames_per_servo[i] += 1;
+                        if w.register() == Register::TargetPosition && data.len() == 2 {
+                            self.targets[i] = u16::from_le_bytes([data[0], data[1]]);
+                        }
+                    }
                 }
+                Ok(AnyRequest::SyncRead(r)) if self.protocol >= 2 => {
+                    let slot = r.slot_us(self.baud);
+                    for (k, &id) in r.ids().iter().enumerate() {
+                        let Some(i) = self.ids.iter().position(|&x| x == id) else {
+                            continue;
+                        };
+                        self.frames_per_servo[i] += 1;
+                        let req = Request::read(id, r.register() as u8, r.register().size());
+                        self.answer(i, req, end, k as u64 * slot);
+                    }
+                }
+                _ => {}
             }
         }
     }

@@ -17,6 +17,26 @@
 //! gap rule applied after the response. Without a response it can only check the gap after
 //! the request, since the trace does not carry the timeout.
 //!
+//! # Sync frames (protocol version 2, docs/PROTOCOL.md)
+//!
+//! Host frames are parsed with `AnyRequest`, so sync writes and sync reads are frames like
+//! the others. A sync frame addresses every servo it lists: the per-servo rule applies to
+//! each (a sync frame inside a servo's thesis busy time is diagnosed like a single frame),
+//! and after it a listed servo is busy for the sync busy time (100 µs) only. A sync write of
+//! target positions is a target write for every listed servo (cycles, missed targets). Plus:
+//!
+//! - at most one sync write per 2.2 ms, start to start: "sync write at line 9 only 1.8 ms
+//!   after the sync write at line 5 (minimum 2.2 ms)";
+//! - the k-th listed servo's response (k from 0) starts no earlier than k slots after the
+//!   end of the sync read (slot = response time on the wire + 20 µs; the servos' response
+//!   delay comes on top, which the trace does not carry), and the responses come in list
+//!   order: "response of servo 4 at line 12 starts 300 us after the sync read at line 8,
+//!   before its slot 3 (minimum 390 us)";
+//! - the host sends nothing before the last response could have ended (k = N − 1, no
+//!   delay): "frame at line 20 starts 900 us after the sync read at line 8, before its 30
+//!   responses could end (minimum 3880 us)"; after the last response the gap rule gives the
+//!   180 µs of idle line.
+//!
 //! # Cycles
 //!
 //! The bus marks the first frame of each scheduler cycle with a comment line `# cycle` before
@@ -30,7 +50,7 @@
 
 use std::fmt;
 
-use servo_fw::protocol::{self, Operation, ParseError, Request, Response};
+use servo_fw::protocol::{self, AnyRequest, Operation, ParseError, Response};
 use servo_fw::registers::Register;
 
 use super::format::Dir;
@@ -96,6 +116,45 @@ pub enum Violation {
         /// Line of the previous frame.
         prev_line: usize,
     },
+    /// A sync write less than the sync write period after the previous one (start to start).
+    SyncWritePeriod {
+        /// Line of the sync write sent too early.
+        line: usize,
+        /// Line of the previous sync write.
+        prev_line: usize,
+        /// Time between their starts, µs.
+        since_us: u64,
+        /// Required time, µs.
+        min_us: u64,
+    },
+    /// A response to a sync read before its servo's slot, or out of list order.
+    SyncSlot {
+        /// Line of the response.
+        line: usize,
+        /// Servo ID.
+        servo: u8,
+        /// Line of the sync read.
+        read_line: usize,
+        /// The servo's turn k in the list (from 0).
+        turn: usize,
+        /// Start of the response after the end of the sync read, µs.
+        offset_us: u64,
+        /// Earliest allowed start, µs after the end of the sync read (k slots).
+        min_us: u64,
+    },
+    /// A host frame before the responses of a sync read could have ended.
+    SyncReadCut {
+        /// Line of the host frame.
+        line: usize,
+        /// Line of the sync read.
+        read_line: usize,
+        /// Servos the sync read listed.
+        listed: usize,
+        /// Start of the host frame after the end of the sync read, µs.
+        since_us: u64,
+        /// Earliest allowed start, µs after the end of the sync read.
+        min_us: u64,
+    },
 }
 
 impl Violation {
@@ -113,7 +172,10 @@ impl Violation {
             | Violation::ServoBusy { line, .. }
             | Violation::BadCrc { line, .. }
             | Violation::BadFrame { line, .. }
-            | Violation::TimeBackwards { line, .. } => line,
+            | Violation::TimeBackwards { line, .. }
+            | Violation::SyncWritePeriod { line, .. }
+            | Violation::SyncSlot { line, .. }
+            | Violation::SyncReadCut { line, .. } => line,
         }
     }
 }
@@ -169,6 +231,42 @@ impl fmt::Display for Violation {
             Violation::TimeBackwards { line, prev_line } => {
                 write!(f, "time at line {line} is before the time at line {prev_line}")
             }
+            Violation::SyncWritePeriod {
+                line,
+                prev_line,
+                since_us,
+                min_us,
+            } => write!(
+                f,
+                "sync write at line {line} only {} after the sync write at line {prev_line} (minimum {})",
+                Us(since_us),
+                Us(min_us)
+            ),
+            Violation::SyncSlot {
+                line,
+                servo,
+                read_line,
+                turn,
+                offset_us,
+                min_us,
+            } => write!(
+                f,
+                "response of servo {servo} at line {line} starts {} after the sync read at line {read_line}, before its slot {turn} (minimum {})",
+                Us(offset_us),
+                Us(min_us)
+            ),
+            Violation::SyncReadCut {
+                line,
+                read_line,
+                listed,
+                since_us,
+                min_us,
+            } => write!(
+                f,
+                "frame at line {line} starts {} after the sync read at line {read_line}, before its {listed} responses could end (minimum {})",
+                Us(since_us),
+                Us(min_us)
+            ),
         }
     }
 }
@@ -211,6 +309,21 @@ struct LastToServo {
     end: u64,
     line: usize,
     target: bool,
+    sync: bool,
+}
+
+/// A sync read whose responses are still coming.
+#[derive(Debug, Clone, Copy)]
+struct SyncPending {
+    /// End of the request, µs.
+    end: u64,
+    line: usize,
+    ids: [u8; 256],
+    listed: usize,
+    /// Turn of the next expected response.
+    next: usize,
+    slot_us: u64,
+    response_us: u64,
 }
 
 /// What kind of frame a host request is (for the summary).
@@ -230,6 +343,8 @@ pub struct Checker {
     last_end: Option<(u64, usize)>,
     servos: [Option<LastToServo>; 256],
     pending_read: Option<u8>,
+    pending_sync: Option<SyncPending>,
+    last_sync_write: Option<(u64, usize)>,
     cycle_servo: Option<u8>,
     cycle_start: Option<(u64, usize)>,
     cycle_targets: [u64; 4],
@@ -281,6 +396,8 @@ impl Checker {
             last_end: None,
             servos: [None; 256],
             pending_read: None,
+            pending_sync: None,
+            last_sync_write: None,
             cycle_servo: None,
             cycle_start: None,
             cycle_targets: [0; 4],
@@ -349,7 +466,27 @@ impl Checker {
         match dir {
             Dir::Tx => {
                 self.totals.tx += 1;
-                let req = match Request::parse_bytes(bytes) {
+                if let Some(p) = self.pending_sync.take() {
+                    if p.next < p.listed {
+                        // Responses outstanding: the last could end at the earliest k = N − 1
+                        // slots after the request (no delay) plus its time on the wire.
+                        let min = (p.listed as u64 - 1) * p.slot_us + p.response_us;
+                        let since = t_us.saturating_sub(p.end);
+                        if since < min {
+                            report(
+                                Violation::SyncReadCut {
+                                    line,
+                                    read_line: p.line,
+                                    listed: p.listed,
+                                    since_us: since,
+                                    min_us: min,
+                                },
+                                &mut self.totals,
+                            );
+                        }
+                    }
+                }
+                let req = match AnyRequest::parse_bytes(bytes) {
                     Ok(r) => r,
                     Err(e) => {
                         report(bad_frame(line, dir, e), &mut self.totals);
@@ -357,23 +494,84 @@ impl Checker {
                         return;
                     }
                 };
-                let kind = match req.op {
-                    Operation::Read { .. } => TxKind::Read,
-                    Operation::Write(_) if req.register == Register::TargetPosition as u8 => {
-                        TxKind::TargetWrite
+                // The servos the frame addresses, and what it does to them.
+                let mut ids = [0u8; 256];
+                let (listed, kind, sync) = match req {
+                    AnyRequest::Single(req) => {
+                        let kind = match req.op {
+                            Operation::Read { .. } => TxKind::Read,
+                            Operation::Write(_)
+                                if req.register == Register::TargetPosition as u8 =>
+                            {
+                                TxKind::TargetWrite
+                            }
+                            Operation::Write(_) => TxKind::OtherWrite,
+                        };
+                        if req.id == protocol::BROADCAST_ID {
+                            for (i, d) in ids.iter_mut().enumerate() {
+                                *d = i as u8;
+                            }
+                            (256, kind, false)
+                        } else {
+                            ids[0] = req.id;
+                            (1, kind, false)
+                        }
                     }
-                    Operation::Write(_) => TxKind::OtherWrite,
+                    AnyRequest::SyncWrite(w) => {
+                        let mut n = 0;
+                        for ((id, _), d) in w.entries().zip(ids.iter_mut()) {
+                            *d = id;
+                            n += 1;
+                        }
+                        let kind = if w.register() == Register::TargetPosition {
+                            TxKind::TargetWrite
+                        } else {
+                            TxKind::OtherWrite
+                        };
+                        if let Some((t0, l0)) = self.last_sync_write {
+                            let since = t_us.saturating_sub(t0);
+                            let min = u64::from(self.cfg.rules.sync_write_period_us);
+                            if since < min {
+                                report(
+                                    Violation::SyncWritePeriod {
+                                        line,
+                                        prev_line: l0,
+                                        since_us: since,
+                                        min_us: min,
+                                    },
+                                    &mut self.totals,
+                                );
+                            }
+                        }
+                        self.last_sync_write = Some((t_us, line));
+                        (n, kind, true)
+                    }
+                    AnyRequest::SyncRead(r) => {
+                        let n = r.count().min(ids.len());
+                        ids[..n].copy_from_slice(&r.ids()[..n]);
+                        let slot_us = r.slot_us(self.cfg.baud);
+                        self.pending_sync = Some(SyncPending {
+                            end,
+                            line,
+                            ids,
+                            listed: n,
+                            next: 0,
+                            slot_us,
+                            response_us: frame_us(r.response_len(), self.cfg.baud),
+                        });
+                        (n, TxKind::Read, true)
+                    }
                 };
+                let ids = &ids[..listed];
                 // Per-servo busy rule.
-                let ids = if req.id == protocol::BROADCAST_ID {
-                    0..=255u8
-                } else {
-                    req.id..=req.id
-                };
                 let mut worst: Option<Violation> = None;
-                for id in ids.clone() {
+                for &id in ids {
                     if let Some(last) = self.servos[usize::from(id)] {
-                        let min = self.cfg.rules.busy_us(last.target);
+                        let min = if last.sync {
+                            u64::from(self.cfg.rules.sync_busy_us)
+                        } else {
+                            self.cfg.rules.busy_us(last.target)
+                        };
                         let since = t_us.saturating_sub(last.end);
                         if since < min {
                             let v = Violation::ServoBusy {
@@ -404,21 +602,29 @@ impl Checker {
                     end,
                     line,
                     target: kind == TxKind::TargetWrite,
+                    sync,
                 };
-                for id in ids {
+                for &id in ids {
                     self.servos[usize::from(id)] = Some(rec);
                 }
                 self.pending_read = None;
                 match kind {
+                    TxKind::Read if sync => self.totals.reads += listed as u64,
                     TxKind::Read => {
                         self.totals.reads += 1;
-                        if req.id != protocol::BROADCAST_ID {
-                            self.pending_read = Some(req.id);
+                        if listed == 1 {
+                            self.pending_read = Some(ids[0]);
+                        }
+                    }
+                    TxKind::TargetWrite if sync => {
+                        self.totals.target_writes += listed as u64;
+                        for &id in ids {
+                            self.cycle_mark(line, t_us, id, &mut sink);
                         }
                     }
                     TxKind::TargetWrite => {
                         self.totals.target_writes += 1;
-                        self.cycle_mark(line, t_us, req.id, &mut sink);
+                        self.cycle_mark(line, t_us, ids[0], &mut sink);
                     }
                     TxKind::OtherWrite => {}
                 }
@@ -427,7 +633,48 @@ impl Checker {
                 self.totals.rx += 1;
                 match Response::parse_bytes(bytes) {
                     Ok(r) => {
-                        if self.pending_read.take() == Some(r.id) {
+                        if let Some(p) = self.pending_sync.as_mut() {
+                            let turn = (p.next..p.listed).find(|&k| p.ids[k] == r.id);
+                            match turn {
+                                Some(k) => {
+                                    p.next = k + 1;
+                                    self.totals.answered_reads += 1;
+                                    let min = k as u64 * p.slot_us;
+                                    let offset = t_us.saturating_sub(p.end);
+                                    if t_us < p.end + min {
+                                        let v = Violation::SyncSlot {
+                                            line,
+                                            servo: r.id,
+                                            read_line: p.line,
+                                            turn: k,
+                                            offset_us: offset,
+                                            min_us: min,
+                                        };
+                                        report(v, &mut self.totals);
+                                    }
+                                }
+                                None => {
+                                    let earlier = p.ids[..p.next].contains(&r.id);
+                                    if earlier {
+                                        // Listed, but its turn has passed: out of order.
+                                        let k = p.ids[..p.next]
+                                            .iter()
+                                            .position(|&i| i == r.id)
+                                            .unwrap_or(0);
+                                        let v = Violation::SyncSlot {
+                                            line,
+                                            servo: r.id,
+                                            read_line: p.line,
+                                            turn: k,
+                                            offset_us: t_us.saturating_sub(p.end),
+                                            min_us: p.next as u64 * p.slot_us,
+                                        };
+                                        report(v, &mut self.totals);
+                                    }
+                                    self.totals.unexpected_responses += 1;
+                                }
+                            }
+                        } else if self.pending_read.take() == Some(r.id) {
                             self.totals.answered_reads += 1;
                         } else {
                             self.totals.unexpected_responses += 1;

@@ -752,8 +752,9 @@ fn bad_frame(line: usize, dir: Dir, e: ParseError) -> Violation {
 
 #[cfg(test)]
 mod tests {
+    use super::Violation;
     use crate::rules::Rules;
-    use crate::trace::fixtures::{edit, good_trace, target};
+    use crate::trace::fixtures::{edit, good_sync_trace, good_trace, sync_targets, target};
     use crate::trace::{check, parse, write_frame, Dir};
 
     #[test]
@@ -828,5 +829,152 @@ mod tests {
             "frame to servo 7 at line 11 only 3.2 ms after its target write at line 9 (minimum 5.0 ms)"
         );
         assert!(!s.passed());
+    }
+
+    fn sync_check(text: &str) -> crate::trace::Summary {
+        check(&parse(text).unwrap(), Rules::THESIS)
+    }
+
+    /// The time of `line` in `text` replaced by `t_us`.
+    fn retime(text: &str, line: usize, t_us: u64) -> String {
+        edit(text, line, |l| {
+            let rest = l.split_once(' ').unwrap().1;
+            format!("{t_us} {rest}")
+        })
+    }
+
+    fn time_of(text: &str, line: usize) -> u64 {
+        let l = text.lines().nth(line - 1).unwrap();
+        l.split(' ').next().unwrap().parse().unwrap()
+    }
+
+    #[test]
+    fn a_correct_sync_trace_passes() {
+        let s = sync_check(&good_sync_trace());
+        assert!(s.passed(), "{s}");
+        assert_eq!(s.totals.violations, 0, "{s}");
+        assert_eq!(s.totals.target_writes, 24, "{s}");
+        assert_eq!(s.totals.reads, 24, "{s}");
+        assert_eq!(s.totals.answered_reads, 24, "{s}");
+        assert_eq!(s.totals.unexpected_responses, 0, "{s}");
+        assert!(s.every_servo_every_cycle(), "{s}");
+    }
+
+    #[test]
+    fn sync_writes_closer_than_2_2_ms_are_diagnosed() {
+        // Sync writes alone (reads off), the third 2.1 ms after the second.
+        let ids: Vec<u8> = (1..=8).collect();
+        let mut out = Vec::new();
+        crate::trace::write_header(&mut out, 1_000_000, None).unwrap();
+        for t in [0u64, 2200, 4300] {
+            write_frame(&mut out, t, Dir::Tx, &sync_targets(&ids, 24000)).unwrap();
+        }
+        let text = String::from_utf8(out).unwrap();
+        let s = sync_check(&text);
+        assert_eq!(s.violations.len(), 1, "{s}");
+        assert_eq!(
+            s.violations[0].to_string(),
+            "sync write at line 4 only 2.1 ms after the sync write at line 3 (minimum 2.2 ms)"
+        );
+    }
+
+    #[test]
+    fn a_response_before_its_slot_is_diagnosed() {
+        let good = good_sync_trace();
+        // Line 8 is the response of servo 4 (turn 3): slot 3 starts 390 µs after the read
+        // ended. With no response delay, the first three keep their slots and the fourth
+        // comes at 380 µs.
+        let read_end = time_of(&good, 4) + 180;
+        let mut bad = good.clone();
+        for (line, at) in [(5, 0), (6, 130), (7, 260), (8, 380)] {
+            bad = retime(&bad, line, read_end + at);
+        }
+        let s = sync_check(&bad);
+        assert_eq!(s.violations.len(), 1, "{s}");
+        assert_eq!(
+            s.violations[0].to_string(),
+            "response of servo 4 at line 8 starts 380 us after the sync read at line 4, before its slot 3 (minimum 390 us)"
+        );
+        // A response out of list order: servo 2's (line 6) again after servo 4's.
+        let lines: Vec<&str> = good.lines().collect();
+        let mut v: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+        let dup = lines[5].split_once(' ').unwrap().1;
+        let t = time_of(&good, 8) + 120;
+        v.insert(8, format!("{t} {dup}"));
+        let s = sync_check(&v.join("\n"));
+        assert!(
+            s.violations.iter().any(|v| matches!(
+                v,
+                Violation::SyncSlot {
+                    line: 9,
+                    servo: 2,
+                    ..
+                }
+            )),
+            "{s}"
+        );
+    }
+
+    #[test]
+    fn a_host_frame_before_the_responses_could_end_is_diagnosed() {
+        // Give up on the sync read of cycle 0 after 3 responses (lines 5..=7): a target
+        // write to servo 1 180 µs after the third response, 950 µs after the read ended;
+        // 8 responses could not have ended before 7 × 130 + 110 = 1020 µs.
+        let good = good_sync_trace();
+        let lines: Vec<&str> = good.lines().collect();
+        let mut v: Vec<String> = lines[..7].iter().map(|l| l.to_string()).collect();
+        let t = time_of(&good, 7) + 110 + 180;
+        let mut w = Vec::new();
+        write_frame(&mut w, t, Dir::Tx, &target(1, 24001)).unwrap();
+        v.push(String::from_utf8(w).unwrap().trim_end().to_string());
+        let s = sync_check(&v.join("\n"));
+        assert_eq!(s.violations.len(), 1, "{s}");
+        assert_eq!(
+            s.violations[0].to_string(),
+            "frame at line 8 starts 950 us after the sync read at line 4, before its 8 responses could end (minimum 1.0 ms)"
+        );
+    }
+
+    #[test]
+    fn less_than_180_us_after_the_last_response_is_diagnosed() {
+        let good = good_sync_trace();
+        // Line 13 is cycle 1's sync write: 150 µs after the last response of cycle 0.
+        let last_end = time_of(&good, 12) + 110;
+        let t = last_end + 150;
+        assert!(t >= 2200, "the spacing rule holds, only the gap is broken");
+        let s = sync_check(&retime(&good, 13, t));
+        assert_eq!(s.violations.len(), 1, "{s}");
+        assert_eq!(
+            s.violations[0].to_string(),
+            "gap 150 us < 180 us before line 13"
+        );
+    }
+
+    #[test]
+    fn a_sync_frame_inside_a_thesis_busy_time_is_diagnosed() {
+        // A single target write to servo 3 1 ms before the first sync write.
+        let good = good_sync_trace();
+        let mut lines: Vec<String> = good.lines().map(|l| l.to_string()).collect();
+        let mut w = Vec::new();
+        write_frame(&mut w, 0, Dir::Tx, &target(3, 24003)).unwrap();
+        lines.insert(2, String::from_utf8(w).unwrap().trim_end().to_string());
+        // Shift everything after it by 1000 µs.
+        let shifted: Vec<String> = lines
+            .iter()
+            .enumerate()
+            .map(|(i, l)| {
+                if i < 3 || l.starts_with('#') {
+                    return l.clone();
+                }
+                let (t, rest) = l.split_once(' ').unwrap();
+                format!("{} {rest}", t.parse::<u64>().unwrap() + 1000)
+            })
+            .collect();
+        let s = sync_check(&shifted.join("\n"));
+        assert!(
+            s.violations.iter().any(|v| v.to_string()
+                == "frame to servo 3 at line 4 only 880 us after its target write at line 3 (minimum 5.0 ms)"),
+            "{s}"
+        );
     }
 }

@@ -54,6 +54,8 @@ fn cycle_bench(t: &mut Table, reads: u8, cycles: usize) {
     let sc = ScheduleConfig {
         reads_per_cycle: reads,
         echo: EchoMode::Echo,
+        // The thesis protocol's cycle (benches/bus_sync.rs compares it with sync).
+        protocol: rt_config::BusProtocol::Thesis,
         ..ScheduleConfig::from_config(&cfg.bus, &cfg.safety)
     };
     let mut bus = BusLoop::new(Scheduler::new(sc, &joints()).unwrap(), true);

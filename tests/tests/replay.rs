@@ -25,14 +25,24 @@ use hexapod_teleop::protocol::Limits;
 use rt_config::Config;
 
 /// The recorded scenarios: `traces/<name>.log` (input) and `traces/<name>.trace` (recording).
-const SCENARIOS: [&str; 6] = [
+/// Recorded with the built-in configuration (`protocol = "auto"`: sync write and sync read
+/// against the simulated servos), except the `-thesis` ones (see [`config_of`]).
+const SCENARIOS: [&str; 7] = [
     "standing",
     "walk-tripod",
     "turn",
     "gait-switch",
     "body-pose",
     "servo-silent",
+    "walk-tripod-thesis",
 ];
+
+/// The configuration file a scenario was recorded with: `traces/thesis.toml` (the thesis
+/// protocol) for the `-thesis` scenarios, none (the built-in one) for the others.
+fn config_of(name: &str) -> Option<&'static str> {
+    name.ends_with("-thesis")
+        .then_some("tests/traces/thesis.toml")
+}
 
 fn traces() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("traces")
@@ -63,8 +73,9 @@ fn check(path: &Path) -> Summary {
 }
 
 fn rerecord(name: &str) -> String {
+    let config = config_of(name).map_or(String::new(), |c| format!(" --config {c}"));
     format!(
-        "cargo run -- trace record --input tests/traces/{name}.log --out tests/traces/{name}.trace"
+        "cargo run -- trace record --input tests/traces/{name}.log --out tests/traces/{name}.trace{config}"
     )
 }
 
@@ -85,10 +96,16 @@ mod rules {
             assert!(s.every_servo_every_cycle(), "{name}: {s}");
             assert_eq!(s.servos, (1..=30).collect::<Vec<u8>>(), "{name}");
             assert!(s.cycles >= 70, "{name}: {s}");
-            // Back-to-back cycles of 30 target writes and two reads: 10.18 ms, once the
-            // motors are on (the cycle that switches them on is longer).
+            // Back-to-back cycles, once the motors are on (the cycle that switches them on
+            // is longer): thesis, 30 target writes and two reads: 10.18 ms; sync, one sync
+            // write and one sync read of 30 positions: 5.84 ms.
             let c = s.cycle.unwrap();
-            assert_eq!(c.median_us, 10_180, "{name}: {s}");
+            let want = if config_of(name).is_some() {
+                10_180
+            } else {
+                5_840
+            };
+            assert_eq!(c.median_us, want, "{name}: {s}");
             assert_eq!(s.totals.error_responses + s.totals.unexpected_responses, 0);
             if name == "servo-silent" {
                 // Servo 7's reads went unanswered while its line was broken.
@@ -233,7 +250,9 @@ mod pipeline {
     fn each_log_reproduces_its_trace_byte_for_byte() {
         for name in SCENARIOS {
             let input = traces().join(format!("{name}.log"));
-            let rec = record_input(&input, None, None).unwrap_or_else(|e| panic!("{e}"));
+            let config = config_of(name).map(|c| traces().join(Path::new(c).file_name().unwrap()));
+            let rec =
+                record_input(&input, config.as_deref(), None).unwrap_or_else(|e| panic!("{e}"));
             let produced = rec.trace_text();
             let recorded = read(&traces().join(format!("{name}.trace")));
             if let Some(m) = first_mismatch(&recorded, &produced) {
@@ -261,7 +280,9 @@ mod pipeline {
                 "{name}: {st:?}"
             );
             match name {
-                "walk-tripod" => assert!(st.watchdog_steps > 30, "{name}: {st:?}"),
+                "walk-tripod" | "walk-tripod-thesis" => {
+                    assert!(st.watchdog_steps > 30, "{name}: {st:?}")
+                }
                 "gait-switch" => assert_eq!(rec.gait.gait_switches, 1, "{name}"),
                 "servo-silent" => assert!(rec.bus.timeouts > 0, "{name}: {:?}", rec.bus),
                 _ => assert_eq!(rec.bus.timeouts, 0, "{name}: {:?}", rec.bus),

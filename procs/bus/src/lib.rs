@@ -74,6 +74,38 @@
 //! Failed frames (collision, timeout, CRC error) are retried once at the end of their cycle,
 //! where the rules are enforced by waiting if needed.
 //!
+//! # Sync cycles (protocol version 2, docs/PROTOCOL.md)
+//!
+//! `[bus] protocol` (`rt_config::BusProtocol`): with `auto` (the default) or `sync` the first
+//! cycle reads register 13 (protocol version) of every servo, one single read each (an old
+//! servo answers error 3: version 1; no answer after the retry: unknown). Sync frames are
+//! used only when every servo answered 2; otherwise `auto` stays on the thesis protocol and
+//! `sync` refuses to run ([`schedule::ScheduleError::SyncRefused`], naming the servo). The
+//! choice is [`schedule::Scheduler::protocol`]; `thesis` starts at once. A servo that is
+//! offline at start therefore keeps an `auto` bus on the thesis protocol.
+//!
+//! A sync cycle is one sync write of every servo's target (100 bytes, 1.0 ms at 1 Mbaud; the
+//! latest targets are asked for right before it, as before every single target write), then,
+//! every `sync_read_every` cycles, a sync read of all 30 positions in bus order (40 bytes):
+//! the k-th servo answers at its response delay + k × 130 µs after the request. A response
+//! missing from its slot is a read timeout of that servo (counted, `consecutive_timeouts`),
+//! seen when a later servo answers or at `response_timeout_us` + k × slot; the others keep
+//! theirs. Sync reads are not retried; positions only (`read_current` is thesis-only).
+//!
+//! ```text
+//!  t (µs)  0          1000  1180        1580    1780 (delay 200)          5660  5840
+//!          |sync write 30 targets|gap|sync read|   R1 |R2 | ...         |R30  |gap|next cycle
+//!  reads off: sync write, then the next one 2.2 ms after its start (one per servo control
+//!  period): a new target to every servo every 2.2 ms
+//! ```
+//!
+//! The rules add: a listed servo is busy 100 µs after a sync frame (`Rules::sync_busy_us`),
+//! at most one sync write per 2.2 ms start to start (`Rules::sync_write_period_us`), and the
+//! 180 µs gap counts from the end of the last response. In the second cycle of re-enabling,
+//! a sync write of motor enable 1 follows the targets 2.2 ms after them (with a read between
+//! when the cycle reads). Measured in virtual time against the servo simulator (`cargo bench
+//! --bench bus_sync`): see benches/README.md.
+//!
 //! # Echo modes
 //!
 //! - `echo`: every byte sent comes back on the receive line. The scheduler compares the echo

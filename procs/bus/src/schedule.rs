@@ -760,11 +760,16 @@ impl Scheduler {
         if let ProtocolStatus::Refused { id, version } = self.protocol {
             return Err(ScheduleError::SyncRefused { id, version });
         }
+        // The probe cycle writes no target: its sample is left for the next cycle, so the
+        // safety states run as without it (targets a whole cycle before the motors go on).
+        let probing = self.protocol == ProtocolStatus::Probing;
         let fresh = match targets {
-            Some(t) => self.take_targets(now, t)?,
-            None => false,
+            Some(t) if !probing => self.take_targets(now, t)?,
+            _ => false,
         };
-        self.safety = self.next_safety(now, fresh);
+        if !probing {
+            self.safety = self.next_safety(now, fresh);
+        }
         self.build_plan();
         self.phase = Phase::Ready;
         self.targets_asked = None;

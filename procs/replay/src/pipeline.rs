@@ -397,8 +397,8 @@ mod tests {
         let b = record(&log, &cfg, &Options::default()).unwrap();
         assert_eq!(a.trace_text(), b.trace_text());
         assert!(a.end_us >= 300_000);
-        // Around 10.2 ms a cycle with the default two reads.
-        assert!((28..=31).contains(&a.stats.cycles), "{:?}", a.stats);
+        // The protocol-version probe, then 5.84 ms sync cycles (sync write + sync read).
+        assert!((48..=53).contains(&a.stats.cycles), "{:?}", a.stats);
         let s = a.check();
         assert!(s.passed(), "{s}");
         assert!(s.line_faults.is_empty(), "{s}");
@@ -439,7 +439,9 @@ mod tests {
     #[test]
     fn the_bus_walks_through_its_safety_states_into_target_writes() {
         let log = walk_log(200_000, &[]);
-        let rec = record(&log, &Config::default(), &Options::default()).unwrap();
+        let mut thesis = Config::default();
+        thesis.bus.protocol = rt_config::BusProtocol::Thesis;
+        let rec = record(&log, &thesis, &Options::default()).unwrap();
         let s = rec.check();
         // The first gait tick is at t = 0, so cycle 0 already carries targets (enabling:
         // targets, motors still off); cycle 1 writes them again and switches every motor on
@@ -451,6 +453,25 @@ mod tests {
         };
         assert_eq!(writes_of(5), 30, "one motor-enable write per servo");
         assert!(writes_of(4) >= 30 * (s.cycles - 1));
+        assert!(s.every_servo_every_cycle(), "{s}");
+
+        // The built-in `auto` against the simulated servos: the protocol-version reads, then
+        // sync writes (access 2) of all targets, one sync motor enable, a sync read (access
+        // 3) of all 30 positions every cycle.
+        let rec = record(&log, &Config::default(), &Options::default()).unwrap();
+        let s = rec.check();
+        assert!(s.passed(), "{s}");
+        let frames = |access: u8, reg: u8| {
+            rec.host_frames()
+                .filter(|r| r.bytes[5] == access && r.bytes[7] == reg)
+                .count()
+        };
+        assert_eq!(frames(0, 13), 30, "a protocol-version read per servo");
+        assert_eq!(frames(1, 4) + frames(1, 5), 0, "no single write");
+        assert_eq!(frames(2, 5), 1, "the motors switched on once");
+        assert!(frames(2, 4) >= s.cycles - 1);
+        assert!(frames(3, 3) >= s.cycles);
+        assert_eq!(s.totals.answered_reads, s.totals.reads, "{s}");
         assert!(s.every_servo_every_cycle(), "{s}");
     }
 

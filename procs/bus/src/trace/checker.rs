@@ -362,10 +362,16 @@ pub struct Totals {
     pub tx: u64,
     /// Servo frames (including bytes that formed no frame).
     pub rx: u64,
-    /// Target-position writes.
+    /// Target positions written (a sync write counts each servo it lists).
     pub target_writes: u64,
-    /// Reads.
+    /// Reads (a sync read counts each servo it lists).
     pub reads: u64,
+    /// Host frames that are writes of another register (single or sync).
+    pub other_writes: u64,
+    /// Sync writes (frames, of any register).
+    pub sync_writes: u64,
+    /// Sync reads (frames).
+    pub sync_reads: u64,
     /// Valid responses to a read of the same servo.
     pub answered_reads: u64,
     /// Valid responses that answered no pending read.
@@ -626,7 +632,12 @@ impl Checker {
                         self.totals.target_writes += 1;
                         self.cycle_mark(line, t_us, ids[0], &mut sink);
                     }
-                    TxKind::OtherWrite => {}
+                    TxKind::OtherWrite => self.totals.other_writes += 1,
+                }
+                match (sync, kind) {
+                    (true, TxKind::Read) => self.totals.sync_reads += 1,
+                    (true, _) => self.totals.sync_writes += 1,
+                    _ => {}
                 }
             }
             Dir::Rx => {

@@ -167,11 +167,15 @@ impl fmt::Display for Summary {
         writeln!(
             f,
             "host frames: {} target writes, {} reads ({} answered), {} other",
-            t.target_writes,
-            t.reads,
-            t.answered_reads,
-            t.tx - t.target_writes - t.reads
+            t.target_writes, t.reads, t.answered_reads, t.other_writes
         )?;
+        if t.sync_writes + t.sync_reads > 0 {
+            writeln!(
+                f,
+                "sync frames: {} sync writes, {} sync reads (their servos counted above)",
+                t.sync_writes, t.sync_reads
+            )?;
+        }
         if t.unexpected_responses > 0 || t.error_responses > 0 {
             writeln!(
                 f,

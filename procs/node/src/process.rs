@@ -376,9 +376,8 @@ fn wait_precise(listener: &Listener<Ipc>, timeout: Duration) -> Result<u64, List
     // SAFETY: the descriptor belongs to `listener`, which outlives this borrow; it is only
     // polled, never closed or read here.
     #[allow(unsafe_code)]
-    let fd = unsafe {
-        std::os::fd::BorrowedFd::borrow_raw(listener.file_descriptor().native_handle())
-    };
+    let fd =
+        unsafe { std::os::fd::BorrowedFd::borrow_raw(listener.file_descriptor().native_handle()) };
     let mut fds = [PollFd::new(&fd, PollFlags::IN)];
     let ts = Timespec {
         tv_sec: i64::try_from(timeout.as_secs()).unwrap_or(i64::MAX),

@@ -17,6 +17,26 @@
 //! gap rule applied after the response. Without a response it can only check the gap after
 //! the request, since the trace does not carry the timeout.
 //!
+//! # Sync frames (protocol version 2, docs/PROTOCOL.md)
+//!
+//! Host frames are parsed with `AnyRequest`, so sync writes and sync reads are frames like
+//! the others. A sync frame addresses every servo it lists: the per-servo rule applies to
+//! each (a sync frame inside a servo's thesis busy time is diagnosed like a single frame),
+//! and after it a listed servo is busy for the sync busy time (100 µs) only. A sync write of
+//! target positions is a target write for every listed servo (cycles, missed targets). Plus:
+//!
+//! - at most one sync write per 2.2 ms, start to start: "sync write at line 9 only 1.8 ms
+//!   after the sync write at line 5 (minimum 2.2 ms)";
+//! - the k-th listed servo's response (k from 0) starts no earlier than k slots after the
+//!   end of the sync read (slot = response time on the wire + 20 µs; the servos' response
+//!   delay comes on top, which the trace does not carry), and the responses come in list
+//!   order: "response of servo 4 at line 12 starts 300 us after the sync read at line 8,
+//!   before its slot 3 (minimum 390 us)";
+//! - the host sends nothing before the last response could have ended (k = N − 1, no
+//!   delay): "frame at line 20 starts 900 us after the sync read at line 8, before its 30
+//!   responses could end (minimum 3880 us)"; after the last response the gap rule gives the
+//!   180 µs of idle line.
+//!
 //! # Cycles
 //!
 //! The bus marks the first frame of each scheduler cycle with a comment line `# cycle` before
@@ -30,7 +50,7 @@
 
 use std::fmt;
 
-use servo_fw::protocol::{self, Operation, ParseError, Request, Response};
+use servo_fw::protocol::{self, AnyRequest, Operation, ParseError, Response};
 use servo_fw::registers::Register;
 
 use super::format::Dir;
@@ -96,6 +116,45 @@ pub enum Violation {
         /// Line of the previous frame.
         prev_line: usize,
     },
+    /// A sync write less than the sync write period after the previous one (start to start).
+    SyncWritePeriod {
+        /// Line of the sync write sent too early.
+        line: usize,
+        /// Line of the previous sync write.
+        prev_line: usize,
+        /// Time between their starts, µs.
+        since_us: u64,
+        /// Required time, µs.
+        min_us: u64,
+    },
+    /// A response to a sync read before its servo's slot, or out of list order.
+    SyncSlot {
+        /// Line of the response.
+        line: usize,
+        /// Servo ID.
+        servo: u8,
+        /// Line of the sync read.
+        read_line: usize,
+        /// The servo's turn k in the list (from 0).
+        turn: usize,
+        /// Start of the response after the end of the sync read, µs.
+        offset_us: u64,
+        /// Earliest allowed start, µs after the end of the sync read (k slots).
+        min_us: u64,
+    },
+    /// A host frame before the responses of a sync read could have ended.
+    SyncReadCut {
+        /// Line of the host frame.
+        line: usize,
+        /// Line of the sync read.
+        read_line: usize,
+        /// Servos the sync read listed.
+        listed: usize,
+        /// Start of the host frame after the end of the sync read, µs.
+        since_us: u64,
+        /// Earliest allowed start, µs after the end of the sync read.
+        min_us: u64,
+    },
 }
 
 impl Violation {
@@ -113,7 +172,10 @@ impl Violation {
             | Violation::ServoBusy { line, .. }
             | Violation::BadCrc { line, .. }
             | Violation::BadFrame { line, .. }
-            | Violation::TimeBackwards { line, .. } => line,
+            | Violation::TimeBackwards { line, .. }
+            | Violation::SyncWritePeriod { line, .. }
+            | Violation::SyncSlot { line, .. }
+            | Violation::SyncReadCut { line, .. } => line,
         }
     }
 }
@@ -169,6 +231,42 @@ impl fmt::Display for Violation {
             Violation::TimeBackwards { line, prev_line } => {
                 write!(f, "time at line {line} is before the time at line {prev_line}")
             }
+            Violation::SyncWritePeriod {
+                line,
+                prev_line,
+                since_us,
+                min_us,
+            } => write!(
+                f,
+                "sync write at line {line} only {} after the sync write at line {prev_line} (minimum {})",
+                Us(since_us),
+                Us(min_us)
+            ),
+            Violation::SyncSlot {
+                line,
+                servo,
+                read_line,
+                turn,
+                offset_us,
+                min_us,
+            } => write!(
+                f,
+                "response of servo {servo} at line {line} starts {} after the sync read at line {read_line}, before its slot {turn} (minimum {})",
+                Us(offset_us),
+                Us(min_us)
+            ),
+            Violation::SyncReadCut {
+                line,
+                read_line,
+                listed,
+                since_us,
+                min_us,
+            } => write!(
+                f,
+                "frame at line {line} starts {} after the sync read at line {read_line}, before its {listed} responses could end (minimum {})",
+                Us(since_us),
+                Us(min_us)
+            ),
         }
     }
 }
@@ -211,6 +309,21 @@ struct LastToServo {
     end: u64,
     line: usize,
     target: bool,
+    sync: bool,
+}
+
+/// A sync read whose responses are still coming.
+#[derive(Debug, Clone, Copy)]
+struct SyncPending {
+    /// End of the request, µs.
+    end: u64,
+    line: usize,
+    ids: [u8; 256],
+    listed: usize,
+    /// Turn of the next expected response.
+    next: usize,
+    slot_us: u64,
+    response_us: u64,
 }
 
 /// What kind of frame a host request is (for the summary).
@@ -230,6 +343,8 @@ pub struct Checker {
     last_end: Option<(u64, usize)>,
     servos: [Option<LastToServo>; 256],
     pending_read: Option<u8>,
+    pending_sync: Option<SyncPending>,
+    last_sync_write: Option<(u64, usize)>,
     cycle_servo: Option<u8>,
     cycle_start: Option<(u64, usize)>,
     cycle_targets: [u64; 4],
@@ -247,10 +362,16 @@ pub struct Totals {
     pub tx: u64,
     /// Servo frames (including bytes that formed no frame).
     pub rx: u64,
-    /// Target-position writes.
+    /// Target positions written (a sync write counts each servo it lists).
     pub target_writes: u64,
-    /// Reads.
+    /// Reads (a sync read counts each servo it lists).
     pub reads: u64,
+    /// Host frames that are writes of another register (single or sync).
+    pub other_writes: u64,
+    /// Sync writes (frames, of any register).
+    pub sync_writes: u64,
+    /// Sync reads (frames).
+    pub sync_reads: u64,
     /// Valid responses to a read of the same servo.
     pub answered_reads: u64,
     /// Valid responses that answered no pending read.
@@ -281,6 +402,8 @@ impl Checker {
             last_end: None,
             servos: [None; 256],
             pending_read: None,
+            pending_sync: None,
+            last_sync_write: None,
             cycle_servo: None,
             cycle_start: None,
             cycle_targets: [0; 4],
@@ -349,7 +472,27 @@ impl Checker {
         match dir {
             Dir::Tx => {
                 self.totals.tx += 1;
-                let req = match Request::parse_bytes(bytes) {
+                if let Some(p) = self.pending_sync.take() {
+                    if p.next < p.listed {
+                        // Responses outstanding: the last could end at the earliest k = N − 1
+                        // slots after the request (no delay) plus its time on the wire.
+                        let min = (p.listed as u64 - 1) * p.slot_us + p.response_us;
+                        let since = t_us.saturating_sub(p.end);
+                        if since < min {
+                            report(
+                                Violation::SyncReadCut {
+                                    line,
+                                    read_line: p.line,
+                                    listed: p.listed,
+                                    since_us: since,
+                                    min_us: min,
+                                },
+                                &mut self.totals,
+                            );
+                        }
+                    }
+                }
+                let req = match AnyRequest::parse_bytes(bytes) {
                     Ok(r) => r,
                     Err(e) => {
                         report(bad_frame(line, dir, e), &mut self.totals);
@@ -357,23 +500,84 @@ impl Checker {
                         return;
                     }
                 };
-                let kind = match req.op {
-                    Operation::Read { .. } => TxKind::Read,
-                    Operation::Write(_) if req.register == Register::TargetPosition as u8 => {
-                        TxKind::TargetWrite
+                // The servos the frame addresses, and what it does to them.
+                let mut ids = [0u8; 256];
+                let (listed, kind, sync) = match req {
+                    AnyRequest::Single(req) => {
+                        let kind = match req.op {
+                            Operation::Read { .. } => TxKind::Read,
+                            Operation::Write(_)
+                                if req.register == Register::TargetPosition as u8 =>
+                            {
+                                TxKind::TargetWrite
+                            }
+                            Operation::Write(_) => TxKind::OtherWrite,
+                        };
+                        if req.id == protocol::BROADCAST_ID {
+                            for (i, d) in ids.iter_mut().enumerate() {
+                                *d = i as u8;
+                            }
+                            (256, kind, false)
+                        } else {
+                            ids[0] = req.id;
+                            (1, kind, false)
+                        }
                     }
-                    Operation::Write(_) => TxKind::OtherWrite,
+                    AnyRequest::SyncWrite(w) => {
+                        let mut n = 0;
+                        for ((id, _), d) in w.entries().zip(ids.iter_mut()) {
+                            *d = id;
+                            n += 1;
+                        }
+                        let kind = if w.register() == Register::TargetPosition {
+                            TxKind::TargetWrite
+                        } else {
+                            TxKind::OtherWrite
+                        };
+                        if let Some((t0, l0)) = self.last_sync_write {
+                            let since = t_us.saturating_sub(t0);
+                            let min = u64::from(self.cfg.rules.sync_write_period_us);
+                            if since < min {
+                                report(
+                                    Violation::SyncWritePeriod {
+                                        line,
+                                        prev_line: l0,
+                                        since_us: since,
+                                        min_us: min,
+                                    },
+                                    &mut self.totals,
+                                );
+                            }
+                        }
+                        self.last_sync_write = Some((t_us, line));
+                        (n, kind, true)
+                    }
+                    AnyRequest::SyncRead(r) => {
+                        let n = r.count().min(ids.len());
+                        ids[..n].copy_from_slice(&r.ids()[..n]);
+                        let slot_us = r.slot_us(self.cfg.baud);
+                        self.pending_sync = Some(SyncPending {
+                            end,
+                            line,
+                            ids,
+                            listed: n,
+                            next: 0,
+                            slot_us,
+                            response_us: frame_us(r.response_len(), self.cfg.baud),
+                        });
+                        (n, TxKind::Read, true)
+                    }
                 };
+                let ids = &ids[..listed];
                 // Per-servo busy rule.
-                let ids = if req.id == protocol::BROADCAST_ID {
-                    0..=255u8
-                } else {
-                    req.id..=req.id
-                };
                 let mut worst: Option<Violation> = None;
-                for id in ids.clone() {
+                for &id in ids {
                     if let Some(last) = self.servos[usize::from(id)] {
-                        let min = self.cfg.rules.busy_us(last.target);
+                        let min = if last.sync {
+                            u64::from(self.cfg.rules.sync_busy_us)
+                        } else {
+                            self.cfg.rules.busy_us(last.target)
+                        };
                         let since = t_us.saturating_sub(last.end);
                         if since < min {
                             let v = Violation::ServoBusy {
@@ -404,30 +608,84 @@ impl Checker {
                     end,
                     line,
                     target: kind == TxKind::TargetWrite,
+                    sync,
                 };
-                for id in ids {
+                for &id in ids {
                     self.servos[usize::from(id)] = Some(rec);
                 }
                 self.pending_read = None;
                 match kind {
+                    TxKind::Read if sync => self.totals.reads += listed as u64,
                     TxKind::Read => {
                         self.totals.reads += 1;
-                        if req.id != protocol::BROADCAST_ID {
-                            self.pending_read = Some(req.id);
+                        if listed == 1 {
+                            self.pending_read = Some(ids[0]);
+                        }
+                    }
+                    TxKind::TargetWrite if sync => {
+                        self.totals.target_writes += listed as u64;
+                        for &id in ids {
+                            self.cycle_mark(line, t_us, id, &mut sink);
                         }
                     }
                     TxKind::TargetWrite => {
                         self.totals.target_writes += 1;
-                        self.cycle_mark(line, t_us, req.id, &mut sink);
+                        self.cycle_mark(line, t_us, ids[0], &mut sink);
                     }
-                    TxKind::OtherWrite => {}
+                    TxKind::OtherWrite => self.totals.other_writes += 1,
+                }
+                match (sync, kind) {
+                    (true, TxKind::Read) => self.totals.sync_reads += 1,
+                    (true, _) => self.totals.sync_writes += 1,
+                    _ => {}
                 }
             }
             Dir::Rx => {
                 self.totals.rx += 1;
                 match Response::parse_bytes(bytes) {
                     Ok(r) => {
-                        if self.pending_read.take() == Some(r.id) {
+                        if let Some(p) = self.pending_sync.as_mut() {
+                            let turn = (p.next..p.listed).find(|&k| p.ids[k] == r.id);
+                            match turn {
+                                Some(k) => {
+                                    p.next = k + 1;
+                                    self.totals.answered_reads += 1;
+                                    let min = k as u64 * p.slot_us;
+                                    let offset = t_us.saturating_sub(p.end);
+                                    if t_us < p.end + min {
+                                        let v = Violation::SyncSlot {
+                                            line,
+                                            servo: r.id,
+                                            read_line: p.line,
+                                            turn: k,
+                                            offset_us: offset,
+                                            min_us: min,
+                                        };
+                                        report(v, &mut self.totals);
+                                    }
+                                }
+                                None => {
+                                    let earlier = p.ids[..p.next].contains(&r.id);
+                                    if earlier {
+                                        // Listed, but its turn has passed: out of order.
+                                        let k = p.ids[..p.next]
+                                            .iter()
+                                            .position(|&i| i == r.id)
+                                            .unwrap_or(0);
+                                        let v = Violation::SyncSlot {
+                                            line,
+                                            servo: r.id,
+                                            read_line: p.line,
+                                            turn: k,
+                                            offset_us: t_us.saturating_sub(p.end),
+                                            min_us: p.next as u64 * p.slot_us,
+                                        };
+                                        report(v, &mut self.totals);
+                                    }
+                                    self.totals.unexpected_responses += 1;
+                                }
+                            }
+                        } else if self.pending_read.take() == Some(r.id) {
                             self.totals.answered_reads += 1;
                         } else {
                             self.totals.unexpected_responses += 1;
@@ -519,8 +777,9 @@ fn bad_frame(line: usize, dir: Dir, e: ParseError) -> Violation {
 
 #[cfg(test)]
 mod tests {
+    use super::Violation;
     use crate::rules::Rules;
-    use crate::trace::fixtures::{edit, good_trace, target};
+    use crate::trace::fixtures::{edit, good_sync_trace, good_trace, sync_targets, target};
     use crate::trace::{check, parse, write_frame, Dir};
 
     #[test]
@@ -595,5 +854,152 @@ mod tests {
             "frame to servo 7 at line 11 only 3.2 ms after its target write at line 9 (minimum 5.0 ms)"
         );
         assert!(!s.passed());
+    }
+
+    fn sync_check(text: &str) -> crate::trace::Summary {
+        check(&parse(text).unwrap(), Rules::THESIS)
+    }
+
+    /// The time of `line` in `text` replaced by `t_us`.
+    fn retime(text: &str, line: usize, t_us: u64) -> String {
+        edit(text, line, |l| {
+            let rest = l.split_once(' ').unwrap().1;
+            format!("{t_us} {rest}")
+        })
+    }
+
+    fn time_of(text: &str, line: usize) -> u64 {
+        let l = text.lines().nth(line - 1).unwrap();
+        l.split(' ').next().unwrap().parse().unwrap()
+    }
+
+    #[test]
+    fn a_correct_sync_trace_passes() {
+        let s = sync_check(&good_sync_trace());
+        assert!(s.passed(), "{s}");
+        assert_eq!(s.totals.violations, 0, "{s}");
+        assert_eq!(s.totals.target_writes, 24, "{s}");
+        assert_eq!(s.totals.reads, 24, "{s}");
+        assert_eq!(s.totals.answered_reads, 24, "{s}");
+        assert_eq!(s.totals.unexpected_responses, 0, "{s}");
+        assert!(s.every_servo_every_cycle(), "{s}");
+    }
+
+    #[test]
+    fn sync_writes_closer_than_2_2_ms_are_diagnosed() {
+        // Sync writes alone (reads off), the third 2.1 ms after the second.
+        let ids: Vec<u8> = (1..=8).collect();
+        let mut out = Vec::new();
+        crate::trace::write_header(&mut out, 1_000_000, None).unwrap();
+        for t in [0u64, 2200, 4300] {
+            write_frame(&mut out, t, Dir::Tx, &sync_targets(&ids, 24000)).unwrap();
+        }
+        let text = String::from_utf8(out).unwrap();
+        let s = sync_check(&text);
+        assert_eq!(s.violations.len(), 1, "{s}");
+        assert_eq!(
+            s.violations[0].to_string(),
+            "sync write at line 4 only 2.1 ms after the sync write at line 3 (minimum 2.2 ms)"
+        );
+    }
+
+    #[test]
+    fn a_response_before_its_slot_is_diagnosed() {
+        let good = good_sync_trace();
+        // Line 8 is the response of servo 4 (turn 3): slot 3 starts 390 µs after the read
+        // ended. With no response delay, the first three keep their slots and the fourth
+        // comes at 380 µs.
+        let read_end = time_of(&good, 4) + 180;
+        let mut bad = good.clone();
+        for (line, at) in [(5, 0), (6, 130), (7, 260), (8, 380)] {
+            bad = retime(&bad, line, read_end + at);
+        }
+        let s = sync_check(&bad);
+        assert_eq!(s.violations.len(), 1, "{s}");
+        assert_eq!(
+            s.violations[0].to_string(),
+            "response of servo 4 at line 8 starts 380 us after the sync read at line 4, before its slot 3 (minimum 390 us)"
+        );
+        // A response out of list order: servo 2's (line 6) again after servo 4's.
+        let lines: Vec<&str> = good.lines().collect();
+        let mut v: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+        let dup = lines[5].split_once(' ').unwrap().1;
+        let t = time_of(&good, 8) + 120;
+        v.insert(8, format!("{t} {dup}"));
+        let s = sync_check(&v.join("\n"));
+        assert!(
+            s.violations.iter().any(|v| matches!(
+                v,
+                Violation::SyncSlot {
+                    line: 9,
+                    servo: 2,
+                    ..
+                }
+            )),
+            "{s}"
+        );
+    }
+
+    #[test]
+    fn a_host_frame_before_the_responses_could_end_is_diagnosed() {
+        // Give up on the sync read of cycle 0 after 3 responses (lines 5..=7): a target
+        // write to servo 1 180 µs after the third response, 950 µs after the read ended;
+        // 8 responses could not have ended before 7 × 130 + 110 = 1020 µs.
+        let good = good_sync_trace();
+        let lines: Vec<&str> = good.lines().collect();
+        let mut v: Vec<String> = lines[..7].iter().map(|l| l.to_string()).collect();
+        let t = time_of(&good, 7) + 110 + 180;
+        let mut w = Vec::new();
+        write_frame(&mut w, t, Dir::Tx, &target(1, 24001)).unwrap();
+        v.push(String::from_utf8(w).unwrap().trim_end().to_string());
+        let s = sync_check(&v.join("\n"));
+        assert_eq!(s.violations.len(), 1, "{s}");
+        assert_eq!(
+            s.violations[0].to_string(),
+            "frame at line 8 starts 950 us after the sync read at line 4, before its 8 responses could end (minimum 1.0 ms)"
+        );
+    }
+
+    #[test]
+    fn less_than_180_us_after_the_last_response_is_diagnosed() {
+        let good = good_sync_trace();
+        // Line 13 is cycle 1's sync write: 150 µs after the last response of cycle 0.
+        let last_end = time_of(&good, 12) + 110;
+        let t = last_end + 150;
+        assert!(t >= 2200, "the spacing rule holds, only the gap is broken");
+        let s = sync_check(&retime(&good, 13, t));
+        assert_eq!(s.violations.len(), 1, "{s}");
+        assert_eq!(
+            s.violations[0].to_string(),
+            "gap 150 us < 180 us before line 13"
+        );
+    }
+
+    #[test]
+    fn a_sync_frame_inside_a_thesis_busy_time_is_diagnosed() {
+        // A single target write to servo 3 1 ms before the first sync write.
+        let good = good_sync_trace();
+        let mut lines: Vec<String> = good.lines().map(|l| l.to_string()).collect();
+        let mut w = Vec::new();
+        write_frame(&mut w, 0, Dir::Tx, &target(3, 24003)).unwrap();
+        lines.insert(2, String::from_utf8(w).unwrap().trim_end().to_string());
+        // Shift everything after it by 1000 µs.
+        let shifted: Vec<String> = lines
+            .iter()
+            .enumerate()
+            .map(|(i, l)| {
+                if i < 3 || l.starts_with('#') {
+                    return l.clone();
+                }
+                let (t, rest) = l.split_once(' ').unwrap();
+                format!("{} {rest}", t.parse::<u64>().unwrap() + 1000)
+            })
+            .collect();
+        let s = sync_check(&shifted.join("\n"));
+        assert!(
+            s.violations.iter().any(|v| v.to_string()
+                == "frame to servo 3 at line 4 only 880 us after its target write at line 3 (minimum 5.0 ms)"),
+            "{s}"
+        );
     }
 }

@@ -44,7 +44,8 @@
 //! platform's floor for each of the three wake-ups on the way) and the bus cycle.
 //!
 //! Run: `cargo bench -p hexapod-benches --bench input_to_wire` (25 s of driving;
-//! `-- --seconds N` for another length). Under `cargo test --benches` it drives for 3 s.
+//! `-- --seconds N` for another length, `-- --protocol thesis|sync|auto` for the bus protocol). Under
+//! `cargo test --benches` it drives for 3 s.
 
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Write};
@@ -103,6 +104,14 @@ fn main() {
     }
 }
 
+/// `--protocol auto|thesis|sync` after `--`: the bus protocol of the run (`[bus] protocol`;
+/// default: the configuration's, `auto`, which is sync against the simulated servos).
+fn protocol_arg() -> Option<String> {
+    let args: Vec<String> = std::env::args().collect();
+    let i = args.iter().position(|a| a == "--protocol")?;
+    args.get(i + 1).cloned()
+}
+
 /// `--seconds N` after `--` on the cargo command line.
 fn seconds_arg() -> Option<f64> {
     let args: Vec<String> = std::env::args().collect();
@@ -128,10 +137,11 @@ impl ProcessSet {
         let port = TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
         let config = dir.path().join("hexapod.toml");
         // The web view and Foxglove server of the set on free ports (0), beside any other set.
-        std::fs::write(
-            &config,
-            format!("[teleop]\nport = {port}\n[web]\nport = 0\n[foxglove]\nport = 0\n"),
-        )?;
+        let mut toml = format!("[teleop]\nport = {port}\n[web]\nport = 0\n[foxglove]\nport = 0\n");
+        if let Some(p) = protocol_arg() {
+            toml.push_str(&format!("[bus]\nprotocol = \"{p}\"\n"));
+        }
+        std::fs::write(&config, toml)?;
         let runtime = dir.path().join("run");
         std::fs::create_dir(&runtime)?;
         let log = dir.path().join("supervisor.log");
@@ -658,8 +668,9 @@ fn report(
     let total = Summary::of(&mut st.total);
     let mut t = Table::new(
         format!(
-            "input to wire through the process set ({seconds:.0} s, a line every {} ms at a random phase, first {WARMUP_LINES} lines not counted)",
-            LINE_PERIOD_NS / 1_000_000
+            "input to wire through the process set ({seconds:.0} s, a line every {} ms at a random phase, first {WARMUP_LINES} lines not counted; bus protocol {})",
+            LINE_PERIOD_NS / 1_000_000,
+            protocol_arg().unwrap_or_else(|| "auto (configured)".into())
         ),
         Unit::Ms,
     );

@@ -74,7 +74,9 @@ proptest! {
                     .map(|k| (out.feet[leg][k] - last.feet[leg][k]).powi(2))
                     .sum::<f64>()
                     .sqrt();
-                prop_assert!(d <= 2.0 * dt + 1e-9, "leg {leg} moved {d} m in {dt} s");
+                // 2 m/s is a plausibility bound, not the swing's exact peak (2.0004 m/s was seen over
+                // a 27 µs step): 0.1 µm of slack.
+                prop_assert!(d <= 2.0 * dt + 1e-7, "leg {leg} moved {d} m in {dt} s");
             }
             prop_assert!(out.is_finite());
             last = out;

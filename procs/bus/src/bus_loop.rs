@@ -462,7 +462,9 @@ mod tests {
     }
 
     fn rig() -> (BusLoop, VirtualIo<Cuttable>) {
-        let cfg = rt_config::Config::default();
+        let mut cfg = rt_config::Config::default();
+        // Single-servo frames, so that each servo's motor-enable write can be counted.
+        cfg.bus.protocol = rt_config::BusProtocol::Thesis;
         let joints: Vec<_> = cfg.robot.joints_in_bus_order().collect();
         let sc = ScheduleConfig::from_config(&cfg.bus, &cfg.safety);
         let ids: Vec<u8> = joints.iter().map(|j| j.servo_id).collect();

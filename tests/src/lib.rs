@@ -23,7 +23,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use hexapod_bus::trace::{self, Dir, Trace};
-use servo_fw::protocol::{Operation, Request, Response};
+use servo_fw::protocol::{Operation, Request, Response, SyncRead, SyncWrite};
 use servo_fw::registers::Register;
 
 /// A name no other test (in this or another test process) uses: `<tag>-<pid>-<n>`.
@@ -275,43 +275,65 @@ impl BusLog {
             .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e.to_string()))?;
         let mut targets = Vec::new();
         let mut positions = Vec::new();
-        let mut pending_read: Option<(u8, u8)> = None;
+        // The reads whose answers are due, in answer order: one for a single read, the listed
+        // servos in slot order for a sync read.
+        let mut pending: std::collections::VecDeque<(u8, u8)> = Default::default();
         for r in &trace.records {
             match r.dir {
                 Dir::Tx => {
-                    pending_read = None;
-                    let Ok(req) = Request::parse_bytes(&r.bytes) else {
+                    pending.clear();
+                    if let Ok(req) = Request::parse_bytes(&r.bytes) {
+                        match req.op {
+                            Operation::Write(p)
+                                if req.register == Register::TargetPosition as u8 =>
+                            {
+                                if let [lo, hi] = p.as_slice() {
+                                    targets.push(Sample {
+                                        t_us: r.t_us,
+                                        servo: req.id,
+                                        counts: u16::from_le_bytes([*lo, *hi]),
+                                    });
+                                }
+                            }
+                            Operation::Read { .. } => pending.push_back((req.id, req.register)),
+                            Operation::Write(_) => {}
+                        }
+                    } else if let Ok(w) = SyncWrite::parse_bytes(&r.bytes) {
+                        if w.register() == Register::TargetPosition {
+                            for (id, data) in w.entries() {
+                                if let [lo, hi] = data {
+                                    targets.push(Sample {
+                                        t_us: r.t_us,
+                                        servo: id,
+                                        counts: u16::from_le_bytes([*lo, *hi]),
+                                    });
+                                }
+                            }
+                        }
+                    } else if let Ok(rd) = SyncRead::parse_bytes(&r.bytes) {
+                        let reg = rd.register() as u8;
+                        pending.extend(rd.ids().iter().map(|&id| (id, reg)));
+                    }
+                }
+                Dir::Rx => {
+                    let Ok(resp) = Response::parse_bytes(&r.bytes) else {
                         continue;
                     };
-                    match req.op {
-                        Operation::Write(p) if req.register == Register::TargetPosition as u8 => {
-                            if let [lo, hi] = p.as_slice() {
-                                targets.push(Sample {
+                    // A servo that missed its slot is skipped: answers are matched by ID.
+                    while let Some((id, reg)) = pending.pop_front() {
+                        if id != resp.id {
+                            continue;
+                        }
+                        if reg == Register::PresentPosition as u8 {
+                            if let [lo, hi] = resp.data.as_slice() {
+                                positions.push(Sample {
                                     t_us: r.t_us,
-                                    servo: req.id,
+                                    servo: id,
                                     counts: u16::from_le_bytes([*lo, *hi]),
                                 });
                             }
                         }
-                        Operation::Read { .. } => pending_read = Some((req.id, req.register)),
-                        Operation::Write(_) => {}
-                    }
-                }
-                Dir::Rx => {
-                    let Some((id, reg)) = pending_read.take() else {
-                        continue;
-                    };
-                    let Ok(resp) = Response::parse_bytes(&r.bytes) else {
-                        continue;
-                    };
-                    if resp.id == id && reg == Register::PresentPosition as u8 {
-                        if let [lo, hi] = resp.data.as_slice() {
-                            positions.push(Sample {
-                                t_us: r.t_us,
-                                servo: id,
-                                counts: u16::from_le_bytes([*lo, *hi]),
-                            });
-                        }
+                        break;
                     }
                 }
             }

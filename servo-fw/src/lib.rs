@@ -187,7 +187,7 @@ pub mod spline;
 pub mod storage;
 
 pub use calibration::{Calibration, CalibrationError, CalibrationPoint};
-pub use pid::{Pid, PidGains};
+pub use pid::{FeedForward, Pid, PidGains};
 pub use profile::{Move, ProfileKind};
 pub use protocol::ErrorCode;
 pub use registers::{Baud, Register, RegisterValue, ResponseMode};

@@ -24,14 +24,35 @@
 //! K_P = 4 V/rad would saturate at the first instants of every 90° step whatever K_P is,
 //! and in ADC counts or degrees the loop would be bang-bang; neither matches fig. 2.7.
 //!
+//! # Feed-forward (beyond the thesis)
+//!
+//! The thesis's loop is PID only. With the error in volts, the P loop alone follows a moving
+//! set point with a lag of `K_e / (K_P · 0.63 V/rad)`, about 0.29 s at K_P = 4 (the motor's
+//! back EMF, `K_e` ≈ 0.72 V·s/rad at the output, has to be bought with error), and it stops
+//! short of a target by the error that overcomes the gearbox's friction. This project adds two
+//! feed-forward terms from the motion profile ([`crate::profile`]), registers 24 and 25:
+//!
+//! ```text
+//! u = K_P e + K_I ∫e dt + K_D de/dt + K_V ω_ref + K_F · clamp(ω_ref / ω_F, -1, 1)
+//! ```
+//!
+//! `ω_ref` is the set point's speed (rad/s at the output, the profile's derivative), `K_V` in
+//! V·s/rad supplies the back EMF (≈ `K_e` plus the viscous friction's share `b·R/K_t`), and
+//! `K_F` in V the Coulomb friction (`τ_c·R/K_t`), faded in over `|ω_ref| < ω_F` =
+//! [`FRICTION_SPEED_RAD_S`] so it does not chatter at rest. Both are 0 at power-up, so a
+//! servo behaves as the thesis's until the host writes them.
+//!
 //! # Discretisation and anti-windup
 //!
 //! Fixed step `dt` (the ADC-paced T_cycle; the loop does not measure time). P on the error,
 //! I by forward Euler, D as the backward difference of the error (no filter: with K_D = 0.01 s
 //! one ADC count of noise moves the output by 4 mV; the first step after a reset has D = 0).
 //! Anti-windup by conditional integration: the integral is not advanced while the output is
-//! saturated and the error pushes further into saturation, and the integral term itself is
-//! clamped to ±supply. Integral state is kept in volts, so changing K_I does not bump the
+//! saturated and the error pushes further into saturation, nor while the error is larger
+//! than [`INTEGRAL_BAND_V`] (about 9°: during a large step the P term and the feed-forward do
+//! the work, and an integral wound up on the way would overshoot), and the integral term
+//! itself is clamped to ±supply. So a K_I large enough to remove the friction's steady error
+//! in a fraction of a second (tens of 1/s) acts near the set point only. Integral state is kept in volts, so changing K_I does not bump the
 //! output. Each term is bounded to ±10⁶ V before the sum, so huge (but finite) gains saturate
 //! instead of producing `inf - inf = NaN`; the output is never NaN.
 
@@ -39,6 +60,44 @@
 pub const T_CYCLE_S: f32 = 0.00214;
 
 const TERM_LIMIT_V: f32 = 1.0e6;
+
+/// The integral only integrates errors up to this magnitude, V at the ADC input (0.1 V is
+/// about 9° of a 300° potentiometer track).
+pub const INTEGRAL_BAND_V: f32 = 0.1;
+
+/// Set-point speed over which the friction feed-forward fades in, rad/s (about 6°/s).
+pub const FRICTION_SPEED_RAD_S: f32 = 0.1;
+
+/// Feed-forward gains (registers 24 and 25, this project's extension; see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FeedForward {
+    /// Velocity feed-forward K_V, V·s/rad (at the output shaft).
+    pub kv: f32,
+    /// Friction feed-forward K_F, V.
+    pub kf: f32,
+}
+
+impl FeedForward {
+    /// Off (power-up): the thesis's loop.
+    pub const OFF: Self = Self { kv: 0.0, kf: 0.0 };
+
+    /// Whether both gains are finite and non-negative (the register rule).
+    pub fn is_valid(&self) -> bool {
+        [self.kv, self.kf]
+            .iter()
+            .all(|g| g.is_finite() && *g >= 0.0)
+    }
+
+    /// The feed-forward voltage for a set-point speed `speed_rad_s`, V (0 for a non-finite
+    /// speed; bounded to ±10⁶ V, the caller saturates the sum).
+    pub fn voltage(&self, speed_rad_s: f32) -> f32 {
+        if !speed_rad_s.is_finite() {
+            return 0.0;
+        }
+        let fade = (speed_rad_s / FRICTION_SPEED_RAD_S).clamp(-1.0, 1.0);
+        (self.kv * speed_rad_s + self.kf * fade).clamp(-TERM_LIMIT_V, TERM_LIMIT_V)
+    }
+}
 
 /// PID gains. Units in the module docs: K_P V/V, K_I 1/s, K_D s.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -155,7 +214,18 @@ impl Pid {
     /// measurement); returns the motor voltage in V, within ±limit. A non-finite error is
     /// treated as 0.
     pub fn step(&mut self, error_v: f32) -> f32 {
+        self.step_with_feedforward(error_v, 0.0)
+    }
+
+    /// [`Pid::step`] with a feed-forward voltage `ff_v` added before the saturation (and seen
+    /// by the anti-windup); a non-finite `ff_v` counts as 0.
+    pub fn step_with_feedforward(&mut self, error_v: f32, ff_v: f32) -> f32 {
         let e = if error_v.is_finite() { error_v } else { 0.0 };
+        let ff = if ff_v.is_finite() {
+            ff_v.clamp(-TERM_LIMIT_V, TERM_LIMIT_V)
+        } else {
+            0.0
+        };
         let lim = self.limit_v;
         let bound = |v: f32| v.clamp(-TERM_LIMIT_V, TERM_LIMIT_V);
         let p = bound(self.gains.kp * e);
@@ -164,13 +234,13 @@ impl Pid {
             None => 0.0,
         };
         let i_next = (self.integral_v + bound(self.gains.ki * e * self.dt_s)).clamp(-lim, lim);
-        let unsat = p + i_next + d;
+        let unsat = p + i_next + d + ff;
         let winding = (unsat > lim && e > 0.0) || (unsat < -lim && e < 0.0);
-        if !winding {
+        if !winding && e.abs() <= INTEGRAL_BAND_V {
             self.integral_v = i_next;
         }
         self.prev_error = Some(e);
-        (p + self.integral_v + d).clamp(-lim, lim)
+        (p + self.integral_v + d + ff).clamp(-lim, lim)
     }
 }
 
@@ -236,6 +306,39 @@ mod tests {
     }
 
     #[test]
+    fn integral_acts_only_near_the_set_point() {
+        let g = PidGains {
+            kp: 4.0,
+            ki: 20.0,
+            kd: 0.0,
+        };
+        let mut pid = Pid::new(g, T_CYCLE_S, 6.0);
+        for _ in 0..100 {
+            pid.step(0.5); // a large step: P works, the integral waits
+        }
+        assert_eq!(pid.integral_v(), 0.0);
+        for _ in 0..100 {
+            pid.step(0.03); // friction's steady error: integrated
+        }
+        assert!((pid.integral_v() - 100.0 * 20.0 * 0.03 * T_CYCLE_S).abs() < 1e-4);
+    }
+
+    #[test]
+    fn feedforward_adds_before_saturation() {
+        let ff = FeedForward { kv: 0.72, kf: 0.1 };
+        assert!((ff.voltage(2.0) - (1.44 + 0.1)).abs() < 1e-6);
+        assert!((ff.voltage(-0.05) - (-0.036 - 0.05)).abs() < 1e-6);
+        assert_eq!(ff.voltage(0.0), 0.0);
+        assert_eq!(ff.voltage(f32::NAN), 0.0);
+        assert!(FeedForward::OFF.is_valid() && !FeedForward { kv: -1.0, kf: 0.0 }.is_valid());
+        let mut pid = Pid::new(PidGains::THESIS, T_CYCLE_S, 6.0);
+        assert!((pid.step_with_feedforward(0.0, 1.5) - 1.5).abs() < 1e-6);
+        assert_eq!(pid.step_with_feedforward(1.0, 5.0), 6.0);
+        pid.reset();
+        assert_eq!(pid.step_with_feedforward(0.0, f32::INFINITY), 0.0);
+    }
+
+    #[test]
     fn never_nan() {
         let huge = PidGains {
             kp: f32::MAX,
@@ -277,10 +380,11 @@ mod tests {
             0.01,
             6.0,
         );
-        pid.step(0.5);
-        pid.step(0.5);
+        pid.step(0.05);
+        pid.step(0.05);
+        assert!(pid.integral_v() > 0.0);
         pid.reset();
         assert_eq!(pid.integral_v(), 0.0);
-        assert!((pid.step(0.5) - (0.5 + 0.05)).abs() < 1e-6);
+        assert!((pid.step(0.05) - (0.05 + 0.005)).abs() < 1e-6);
     }
 }

@@ -18,8 +18,10 @@
 //! | 15..=21 | calibration point 0..=6 | 4 | rw, staged | f32 ADC counts at the reference angle 45° + 45°·k, 0..=65535 |
 //! | 22 | calibration commit | 1 | rw | write 1: apply the staged points and store them, 0: discard; reads 1 while staged points differ |
 //! | 23 | position ADC | 2 | read-only | the last potentiometer sample, ADC counts |
+//! | 24 | K_V | 4 | rw | f32 V·s/rad, finite, ≥ 0: velocity feed-forward ([`crate::pid`]); power-up 0 |
+//! | 25 | K_F | 4 | rw | f32 V, finite, ≥ 0: friction feed-forward ([`crate::pid`]); power-up 0 |
 //!
-//! Registers 13 to 23 are this project's extensions (docs/PROTOCOL.md): a servo without
+//! Registers 13 to 25 are this project's extensions (docs/PROTOCOL.md): a servo without
 //! them (the thesis firmware) answers any access to them with error 3, like an unknown
 //! register. Registers 15..=21 are staged: writing them changes nothing until 1 is written to
 //! register 22, which builds the calibration spline through the seven points (error 3 and no
@@ -121,6 +123,10 @@ pub enum Register {
     CalCommit = 22,
     /// 23: position ADC, the raw potentiometer sample (read-only; extension).
     PositionAdc = 23,
+    /// 24: velocity feed-forward gain K_V, V·s/rad (extension).
+    Kv = 24,
+    /// 25: friction feed-forward K_F, V (extension).
+    Kf = 25,
 }
 
 /// Register number of calibration point 0; point `k` is `CAL_FIRST + k`.
@@ -128,7 +134,7 @@ pub const CAL_FIRST: u8 = 15;
 
 impl Register {
     /// Every register, in number order.
-    pub const ALL: [Self; 24] = [
+    pub const ALL: [Self; 26] = [
         Self::Id,
         Self::BaudRate,
         Self::ResponseMode,
@@ -153,6 +159,8 @@ impl Register {
         Self::Cal6,
         Self::CalCommit,
         Self::PositionAdc,
+        Self::Kv,
+        Self::Kf,
     ];
 
     /// The register with this number, `None` if there is none.
@@ -182,6 +190,8 @@ impl Register {
             21 => Some(Self::Cal6),
             22 => Some(Self::CalCommit),
             23 => Some(Self::PositionAdc),
+            24 => Some(Self::Kv),
+            25 => Some(Self::Kf),
             _ => None,
         }
     }
@@ -190,7 +200,13 @@ impl Register {
     pub const fn size(self) -> u8 {
         match self {
             Self::PresentPosition | Self::TargetPosition | Self::PositionAdc => 2,
-            Self::Kp | Self::Ki | Self::Kd | Self::Current | Self::Temperature => 4,
+            Self::Kp
+            | Self::Ki
+            | Self::Kd
+            | Self::Kv
+            | Self::Kf
+            | Self::Current
+            | Self::Temperature => 4,
             Self::Cal0
             | Self::Cal1
             | Self::Cal2
@@ -388,6 +404,10 @@ pub enum RegisterValue {
     CalCommit(u8),
     /// Register 23: the last potentiometer sample, ADC counts (read-only).
     PositionAdc(u16),
+    /// Register 24: velocity feed-forward K_V, V·s/rad (see [`crate::pid`]).
+    Kv(f32),
+    /// Register 25: friction feed-forward K_F, V (see [`crate::pid`]).
+    Kf(f32),
 }
 
 fn u8_of(data: &[u8]) -> u8 {
@@ -438,6 +458,8 @@ impl RegisterValue {
             },
             Self::CalCommit(_) => Register::CalCommit,
             Self::PositionAdc(_) => Register::PositionAdc,
+            Self::Kv(_) => Register::Kv,
+            Self::Kf(_) => Register::Kf,
         }
     }
 
@@ -453,7 +475,12 @@ impl RegisterValue {
             Self::PresentPosition(v) | Self::TargetPosition(v) => Payload::from_u16(v),
             Self::MotorEnable(on) => Payload::from_u8(u8::from(on)),
             Self::Profile(p) => Payload::from_u8(p as u8),
-            Self::Kp(v) | Self::Ki(v) | Self::Kd(v) | Self::Current(v) => Payload::from_f32(v),
+            Self::Kp(v)
+            | Self::Ki(v)
+            | Self::Kd(v)
+            | Self::Kv(v)
+            | Self::Kf(v)
+            | Self::Current(v) => Payload::from_f32(v),
             Self::Temperature(t) => Payload::from_f32(t.unwrap_or(f32::NAN)),
             Self::Calibration { adc, .. } => Payload::from_f32(adc),
             Self::CalCommit(v) => Payload::from_u8(v),
@@ -522,6 +549,8 @@ impl RegisterValue {
             Register::Kp => Self::Kp(gain(f32_of(data))?),
             Register::Ki => Self::Ki(gain(f32_of(data))?),
             Register::Kd => Self::Kd(gain(f32_of(data))?),
+            Register::Kv => Self::Kv(gain(f32_of(data))?),
+            Register::Kf => Self::Kf(gain(f32_of(data))?),
             Register::Current => match f32_of(data) {
                 v if v.is_finite() && v > 0.0 => Self::Current(v),
                 _ => return Err(out),
@@ -566,6 +595,8 @@ impl RegisterValue {
             Register::Kp => Self::Kp(finite(f32_of(data))?),
             Register::Ki => Self::Ki(finite(f32_of(data))?),
             Register::Kd => Self::Kd(finite(f32_of(data))?),
+            Register::Kv => Self::Kv(finite(f32_of(data))?),
+            Register::Kf => Self::Kf(finite(f32_of(data))?),
             Register::Current => Self::Current(finite(f32_of(data))?),
             Register::ResponseDelay => Self::ResponseDelay(u8_of(data)),
             Register::MeasurementRatio => Self::MeasurementRatio(u8_of(data)),
@@ -626,7 +657,7 @@ mod tests {
         let sizes: std::vec::Vec<u8> = Register::ALL.iter().map(|r| r.size()).collect();
         assert_eq!(
             sizes,
-            [1, 1, 1, 2, 2, 1, 1, 4, 4, 4, 4, 1, 1, 1, 4, 4, 4, 4, 4, 4, 4, 4, 1, 2]
+            [1, 1, 1, 2, 2, 1, 1, 4, 4, 4, 4, 1, 1, 1, 4, 4, 4, 4, 4, 4, 4, 4, 1, 2, 4, 4]
         );
         for (n, r) in Register::ALL.iter().enumerate() {
             assert_eq!(Register::from_u8(n as u8), Some(*r));
@@ -634,13 +665,18 @@ mod tests {
             assert_eq!(r.is_persistent(), n < 2 || (15..=21).contains(&n));
             assert_eq!(r.is_extension(), n >= 13);
         }
-        assert_eq!(Register::from_u8(24), None);
+        assert_eq!(Register::from_u8(26), None);
     }
 
     #[test]
     fn write_rules() {
         use RegisterError::*;
-        assert_eq!(w(24, &[0]), Err(UnknownRegister(24)));
+        assert_eq!(w(26, &[0]), Err(UnknownRegister(26)));
+        assert_eq!(w(24, &0.7f32.to_le_bytes()), Ok(RegisterValue::Kv(0.7)));
+        assert_eq!(
+            w(25, &(-0.1f32).to_le_bytes()),
+            Err(OutOfRange(Register::Kf))
+        );
         assert_eq!(
             w(17, &1234.5f32.to_le_bytes()),
             Ok(RegisterValue::Calibration {

@@ -15,7 +15,7 @@
 use core::fmt;
 
 use crate::calibration::{Calibration, CALIBRATION_POINTS};
-use crate::pid::{Pid, PidGains, T_CYCLE_S};
+use crate::pid::{FeedForward, Pid, PidGains, T_CYCLE_S};
 use crate::profile::{Move, ProfileKind};
 use crate::protocol::{
     sync_response_offset_us, sync_slot_us, Access, AnyRequest, CrcMismatch, Direction, ErrorCode,
@@ -326,6 +326,7 @@ pub struct Servo<S: Storage> {
     measurement_ratio: u8,
     // Control.
     pid: Pid,
+    feedforward: FeedForward,
     motion: Move,
     move_start_us: u64,
     last_target_write_us: Option<u64>,
@@ -398,6 +399,7 @@ impl<S: Storage> Servo<S> {
             response_delay: config.default_response_delay,
             measurement_ratio: config.default_measurement_ratio,
             pid: Pid::new(config.default_gains, config.t_cycle_s, config.supply_v),
+            feedforward: FeedForward::OFF,
             motion: Move::hold(0.0),
             move_start_us: 0,
             last_target_write_us: None,
@@ -555,7 +557,9 @@ impl<S: Storage> Servo<S> {
             .angle_to_adc(f64::from(p_ref))
             .clamp(0.0, adc_max);
         let error_v = (set - f64::from(adc_position)) as f32 * self.config.adc_volts_per_count;
-        let u = self.pid.step(error_v);
+        let t = now_us.saturating_sub(self.move_start_us) as f32 * 1e-6;
+        let ff = self.feedforward.voltage(self.motion.velocity(t));
+        let u = self.pid.step_with_feedforward(error_v, ff);
         let u = if u.is_finite() { u } else { 0.0 };
         self.last_output_v = u;
         u
@@ -696,7 +700,14 @@ impl<S: Storage> Servo<S> {
                 self.staged_calibration != self.active_reference_adc(),
             )),
             Register::PositionAdc => RegisterValue::PositionAdc(self.last_adc.unwrap_or(0)),
+            Register::Kv => RegisterValue::Kv(self.feedforward.kv),
+            Register::Kf => RegisterValue::Kf(self.feedforward.kf),
         }
+    }
+
+    /// The feed-forward gains (registers 24 and 25).
+    pub const fn feedforward(&self) -> FeedForward {
+        self.feedforward
     }
 
     /// The current limit, A (register 10 as written).
@@ -1017,6 +1028,8 @@ impl<S: Storage> Servo<S> {
                 let g = self.pid.gains();
                 self.pid.set_gains(PidGains { kd, ..g });
             }
+            RegisterValue::Kv(kv) => self.feedforward.kv = kv,
+            RegisterValue::Kf(kf) => self.feedforward.kf = kf,
             RegisterValue::Current(limit) => self.current_limit_a = limit,
             RegisterValue::ResponseDelay(d) => self.response_delay = d,
             RegisterValue::MeasurementRatio(r) => {

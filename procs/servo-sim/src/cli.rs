@@ -80,6 +80,12 @@ pub struct StepArgs {
     /// Derivative gain, s.
     #[arg(long, default_value_t = PidGains::THESIS.kd)]
     pub kd: f32,
+    /// Velocity feed-forward K_V, V·s/rad (register 24; 0 = the thesis's loop).
+    #[arg(long, default_value_t = 0.0)]
+    pub kv: f32,
+    /// Friction feed-forward K_F, V (register 25).
+    #[arg(long, default_value_t = 0.0)]
+    pub kf: f32,
     /// Start angle, degrees (45..315).
     #[arg(long, default_value_t = 135.0)]
     pub from_deg: f64,
@@ -238,6 +244,8 @@ fn run_step(a: &StepArgs) -> Result<(), String> {
                 ki: a.ki,
                 kd: a.kd,
             },
+            kv: a.kv,
+            kf: a.kf,
             from_deg: a.from_deg,
             to_deg: a.to_deg,
             seconds: a.seconds,
@@ -391,6 +399,8 @@ mod tests {
             kp: vec![2.5, 4.0, 5.1, 6.0],
             ki: PidGains::THESIS.ki,
             kd: PidGains::THESIS.kd,
+            kv: 0.0,
+            kf: 0.0,
             from_deg: 135.0,
             to_deg: 225.0,
             seconds: 1.0,

@@ -5,8 +5,8 @@
 //! byte at 10 µs a byte, spaced beyond the firmware's busy time):
 //!
 //! ```text
-//!  t = -95 ms … -53 ms   write K_P, K_I, K_D, profile, measurement ratio, current limit
-//!  t = -50 ms            motor on: the set point starts where the servo stands (from_deg)
+//!  t = -95 ms … -46 ms   write K_P, K_I, K_D, K_V, K_F, profile, measurement ratio, current limit
+//!  t = -39 ms            motor on: the set point starts where the servo stands (from_deg)
 //!  t = 0                 target write to_deg: the firmware moves the set point along the
 //!                        profile in its move_time_max (200 ms; an isolated write)
 //!  t = 0 … seconds       one sample per 2.14 ms control cycle
@@ -35,6 +35,10 @@ pub const DEFAULT_TARGET_PERIOD_US: u64 = 10_000;
 pub struct StepSpec {
     /// PID gains written to registers 7–9.
     pub gains: PidGains,
+    /// Velocity feed-forward K_V written to register 24, V·s/rad (0: off, the thesis's loop).
+    pub kv: f32,
+    /// Friction feed-forward K_F written to register 25, V (0: off).
+    pub kf: f32,
     /// Start angle, degrees.
     pub from_deg: f64,
     /// Target angle, degrees (45…315).
@@ -64,6 +68,8 @@ impl Default for StepSpec {
     fn default() -> Self {
         Self {
             gains: PidGains::THESIS,
+            kv: 0.0,
+            kf: 0.0,
             from_deg: 135.0,
             to_deg: 225.0,
             seconds: 1.0,
@@ -194,6 +200,8 @@ pub fn simulate_step(spec: &StepSpec) -> Result<StepResponse, StepError> {
         Request::write(ID, Register::Kp as u8, Payload::from_f32(spec.gains.kp)),
         Request::write(ID, Register::Ki as u8, Payload::from_f32(spec.gains.ki)),
         Request::write(ID, Register::Kd as u8, Payload::from_f32(spec.gains.kd)),
+        Request::write(ID, Register::Kv as u8, Payload::from_f32(spec.kv)),
+        Request::write(ID, Register::Kf as u8, Payload::from_f32(spec.kf)),
         Request::write(
             ID,
             Register::Profile as u8,

@@ -23,6 +23,7 @@
 //! | 15..=21 | `cal0`..`cal6` | ADC counts at 45° + 45°·k, 0..=65535 (staged until a commit) |
 //! | 22 | `cal-commit` | 1 apply and store the staged points, 0 discard them |
 //! | 23 | `adc` | read-only (the raw potentiometer sample) |
+//! | 24, 25 | `kv`, `kf` | f32 ≥ 0 (V·s/rad, V): velocity and friction feed-forward |
 
 use servo_fw::registers::{
     counts_to_rad, Baud, Register, RegisterError, RegisterValue, ResponseMode, TARGET_MAX,
@@ -57,6 +58,8 @@ pub const fn name(reg: Register) -> &'static str {
         Register::Cal6 => "cal6",
         Register::CalCommit => "cal-commit",
         Register::PositionAdc => "adc",
+        Register::Kv => "kv",
+        Register::Kf => "kf",
     }
 }
 
@@ -135,7 +138,9 @@ pub fn range_text(reg: Register) -> String {
         ),
         Register::MotorEnable => "on (1) or off (0)".into(),
         Register::Profile => "linear (0), quadratic (1) or cubic (2)".into(),
-        Register::Kp | Register::Ki | Register::Kd => "a finite number >= 0".into(),
+        Register::Kp | Register::Ki | Register::Kd | Register::Kv | Register::Kf => {
+            "a finite number >= 0".into()
+        }
         Register::Current => "a current limit in A, > 0".into(),
         Register::ResponseDelay => "0..=255 units of 10 µs (or e.g. 200us)".into(),
         Register::MeasurementRatio => "1..=255".into(),
@@ -202,6 +207,8 @@ pub fn parse_value(reg: Register, text: &str) -> Result<RegisterValue, String> {
         Register::Kp => RegisterValue::Kp(parse_f32(reg, &t)?),
         Register::Ki => RegisterValue::Ki(parse_f32(reg, &t)?),
         Register::Kd => RegisterValue::Kd(parse_f32(reg, &t)?),
+        Register::Kv => RegisterValue::Kv(parse_f32(reg, &t)?),
+        Register::Kf => RegisterValue::Kf(parse_f32(reg, &t)?),
         Register::Current => RegisterValue::Current(parse_f32(reg, &t)?),
         Register::ResponseDelay => {
             let units = if let Some(us) = t.strip_suffix("us").or_else(|| t.strip_suffix("µs")) {
@@ -299,6 +306,8 @@ pub fn show(value: &RegisterValue) -> String {
         RegisterValue::CalCommit(0) => "0 (the calibration in use)".into(),
         RegisterValue::CalCommit(_) => "1 (staged points not committed)".into(),
         RegisterValue::PositionAdc(a) => format!("{a} ADC counts"),
+        RegisterValue::Kv(v) => format!("{v} V·s/rad"),
+        RegisterValue::Kf(v) => format!("{v} V"),
     }
 }
 

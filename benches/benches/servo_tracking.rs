@@ -24,7 +24,7 @@ use hexapod_replay::pipeline::sim_config;
 use hexapod_servo_sim::bus::BusSim;
 use hexapod_servo_sim::config::SimConfig;
 use hexapod_servo_sim::step::{simulate_step, StepSpec};
-use servo_fw::protocol::{Operation, Payload, Request, BROADCAST_ID};
+use servo_fw::protocol::{AnyRequest, Operation, Payload, Request, BROADCAST_ID};
 use servo_fw::registers::counts_to_rad;
 use servo_fw::{PidGains, Register};
 
@@ -100,15 +100,26 @@ fn walk(trace: &Trace, sim: &SimConfig, case: &Case, out: &mut Walk) {
         sample_to(&mut bus, t, &target, &mut next_sample);
         bus.advance(t);
         bus.feed_host_bytes(&r.bytes, t);
-        if let Ok(req) = Request::parse_bytes(&r.bytes) {
-            if let Operation::Write(data) = req.op {
-                let idx = usize::from(req.id).wrapping_sub(first_id);
-                if req.register == Register::TargetPosition as u8 && idx < n {
-                    if let [a, b] = data.as_slice() {
-                        target[idx] = Some(u16::from_le_bytes([*a, *b]));
+        let mut set = |id: u8, data: &[u8]| {
+            let idx = usize::from(id).wrapping_sub(first_id);
+            if let ([a, b], true) = (data, idx < n) {
+                target[idx] = Some(u16::from_le_bytes([*a, *b]));
+            }
+        };
+        match AnyRequest::parse_bytes(&r.bytes) {
+            Ok(AnyRequest::Single(req)) if req.register == Register::TargetPosition as u8 => {
+                if let Operation::Write(data) = req.op {
+                    set(req.id, data.as_slice());
+                }
+            }
+            Ok(AnyRequest::SyncWrite(w)) if w.register() == Register::TargetPosition => {
+                for id in 0..=servo_fw::registers::ID_MAX {
+                    if let Some(data) = w.data_for(id) {
+                        set(id, data);
                     }
                 }
             }
+            _ => {}
         }
     }
     for i in 0..n {

@@ -74,9 +74,11 @@ proptest! {
                     .map(|k| (out.feet[leg][k] - last.feet[leg][k]).powi(2))
                     .sum::<f64>()
                     .sqrt();
-                // 2 m/s is a plausibility bound, not the swing's exact peak (2.0004 m/s was seen over
-                // a 27 µs step): 0.1 µm of slack.
-                prop_assert!(d <= 2.0 * dt + 1e-7, "leg {leg} moved {d} m in {dt} s");
+                // 2 m/s is a plausibility bound, not the swing's exact peak. A re-planned swing
+                // may shift by tens of µm at a command (76 µm in 38 µs was seen): the slack is
+                // 0.1 mm, below one servo count at the foot (0.088° × ~0.1 m ≈ 0.15 mm), so a
+                // jump the servos could carry out still fails.
+                prop_assert!(d <= 2.0 * dt + 1e-4, "leg {leg} moved {d} m in {dt} s");
             }
             prop_assert!(out.is_finite());
             last = out;

@@ -59,6 +59,18 @@ fn demo_walk_is_traced_followed_and_survives_an_ik_kill() {
 
     // Walk a while, then kill ik.
     std::thread::sleep(Duration::from_secs(3));
+    // With sync reads (protocol auto against the simulator) the status shows every joint's
+    // measured angle.
+    let joints = hexapod_tests::status(&sys)
+        .map(|s| s["joints"].clone())
+        .unwrap_or_default();
+    assert_eq!(joints["read"].as_u64(), Some(30), "status joints: {joints}");
+    let angles = joints["angles_deg"].as_array().expect("angles_deg");
+    assert_eq!(angles.len(), 6);
+    assert!(angles
+        .iter()
+        .flat_map(|l| l.as_array().unwrap())
+        .all(|a| a.as_f64().is_some_and(|d| d.abs() <= 180.0)));
     let ik_pid = process(&up, "ik").unwrap()["pid"].as_u64().unwrap() as u32;
     assert!(pid_alive(ik_pid));
     assert!(hexapod_tests::signal(ik_pid, "KILL"));

@@ -334,7 +334,9 @@ pub fn run_main(args: &RunArgs) -> Result<Outcome, RunError> {
         }
     })?;
     let result = (|| {
-        let mut telemetry = IceoryxTelemetry::open(&plan.instance).map_err(RunError::Ipc)?;
+        let mut telemetry = IceoryxTelemetry::open(&plan.instance)
+            .map_err(RunError::Ipc)?
+            .with_joints(&plan.config.robot);
         // What a killed predecessor may have left in shared memory.
         telemetry.cleanup_dead_nodes();
         let mut line = StatusLine;
@@ -508,6 +510,22 @@ pub fn status_table(s: &StatusReport) -> String {
             m.y_m,
             m.yaw_rad.to_degrees()
         );
+    }
+    if let Some(j) = &s.joints {
+        let _ = writeln!(
+            out,
+            "joints (measured, °; {} of {} read, oldest {}):",
+            j.read,
+            j.angles_deg.iter().map(Vec::len).sum::<usize>(),
+            fmt_opt(j.oldest_ms, 0, " ms")
+        );
+        for (leg, angles) in j.angles_deg.iter().enumerate() {
+            let cells: Vec<String> = angles
+                .iter()
+                .map(|a| a.map_or_else(|| "     -".to_owned(), |d| format!("{d:+6.1}")))
+                .collect();
+            let _ = writeln!(out, "  leg {}: {}", leg + 1, cells.join(" "));
+        }
     }
     out
 }
@@ -779,6 +797,17 @@ mod tests {
                 yaw_rad: 0.0,
                 age_ms: Some(5.0),
             }),
+            joints: Some(crate::control::JointsReport {
+                angles_deg: (0..6)
+                    .map(|leg| {
+                        (0..5)
+                            .map(|j| (leg != 5).then_some(10.0 * j as f64 - 20.0))
+                            .collect()
+                    })
+                    .collect(),
+                read: 25,
+                oldest_ms: Some(6.0),
+            }),
         }
     }
 
@@ -808,5 +837,17 @@ mod tests {
         assert!(lines[3].starts_with("ik") && lines[3].contains("backoff"));
         assert!(t.contains("input-to-wire p50 12.3 ms p99 15.1 ms"));
         assert!(t.contains("motion: tripod"));
+        assert!(
+            t.contains("joints (measured, °; 25 of 30 read, oldest 6 ms):"),
+            "{t}"
+        );
+        assert!(
+            t.contains("  leg 1:  -20.0  -10.0   +0.0  +10.0  +20.0"),
+            "{t}"
+        );
+        assert!(
+            t.contains("  leg 6:      -      -      -      -      -"),
+            "{t}"
+        );
     }
 }

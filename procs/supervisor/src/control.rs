@@ -104,6 +104,22 @@ pub struct StatusReport {
     /// Motion last applied by gait, when it publishes foot targets.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub motion: Option<MotionReport>,
+    /// Every joint's measured position, when the bus publishes feedback.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joints: Option<JointsReport>,
+}
+
+/// The joints as the servos last reported them (the bus's position reads).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JointsReport {
+    /// Joint angle θ of joint j of leg i at `[i][j]` (legs 1..6, joints 1..5), degrees;
+    /// `None` for a servo never read.
+    pub angles_deg: Vec<Vec<Option<f64>>>,
+    /// Joints with a reading.
+    pub read: usize,
+    /// Age of the oldest reading among them, ms (with sync reads every reading is at most a
+    /// cycle old; with the thesis protocol's two reads a cycle, about 150 ms).
+    pub oldest_ms: Option<f64>,
 }
 
 /// One row of the process table.

@@ -657,6 +657,7 @@ impl Supervisor {
             processes,
             bus: telemetry.bus(),
             motion: telemetry.motion(),
+            joints: telemetry.joints(),
         }
     }
 }

@@ -21,10 +21,10 @@ use iceoryx2::prelude::{Node, SignalHandlingMode};
 use shm_types::ipc::{self, Ipc};
 use shm_types::{
     BusStats, FootTargets, Heartbeat, Instance, JointTargets, Message, ProcessKind, ServoFeedback,
-    TeleopCommand,
+    TeleopCommand, JOINTS_PER_LEG, LEGS, NOT_AVAILABLE_US,
 };
 
-use crate::control::{BusReport, MotionReport};
+use crate::control::{BusReport, JointsReport, MotionReport};
 use crate::engine::{Beat, BeatState};
 
 /// The shell's view of shared memory.
@@ -52,6 +52,11 @@ pub trait Telemetry {
 
     /// The motion gait last applied.
     fn motion(&self) -> Option<MotionReport> {
+        None
+    }
+
+    /// Every joint's measured position.
+    fn joints(&self) -> Option<JointsReport> {
         None
     }
 }
@@ -203,6 +208,8 @@ pub struct IceoryxTelemetry {
     latency_us: VecDeque<(Instant, u32)>,
     last_feet: Option<FootTargets>,
     last_feet_at: Option<Instant>,
+    last_feedback: Option<ServoFeedback>,
+    joint_config: Option<[[rt_config::JointConfig; JOINTS_PER_LEG]; LEGS]>,
     receive_errors: u64,
     unknown_states: u64,
 }
@@ -217,6 +224,13 @@ impl std::fmt::Debug for IceoryxTelemetry {
 }
 
 impl IceoryxTelemetry {
+    /// Converts the servos' position reads to joint angles with `robot`'s joint calibration,
+    /// for [`Telemetry::joints`] (without it, no joint report).
+    pub fn with_joints(mut self, robot: &rt_config::RobotConfig) -> Self {
+        self.joint_config = Some(core::array::from_fn(|leg| robot.legs[leg].joints));
+        self
+    }
+
     /// Opens (or creates) the services of `instance` as the node `supervisor`. Signal handling
     /// stays with the supervisor (iceoryx2's own handlers are disabled). Must be used on the
     /// thread that created it (iceoryx2 ports are not `Send`).
@@ -248,6 +262,8 @@ impl IceoryxTelemetry {
             last_bus_at: None,
             latency_us: VecDeque::new(),
             last_feet: None,
+            last_feedback: None,
+            joint_config: None,
             last_feet_at: None,
             receive_errors: 0,
             unknown_states: 0,
@@ -326,7 +342,9 @@ impl Telemetry for IceoryxTelemetry {
             self.last_feet_at = Some(now);
         }
         self.joints.poll();
-        self.feedback.poll();
+        if let Some(f) = self.feedback.poll() {
+            self.last_feedback = Some(f);
+        }
         // Forget processes not heard of for a long time (their PIDs may be reused).
         self.pids
             .retain(|_, p| now.saturating_duration_since(p.last_seen) < Duration::from_secs(60));
@@ -413,6 +431,33 @@ impl Telemetry for IceoryxTelemetry {
             age_ms: self
                 .last_bus_at
                 .map(|t| Instant::now().saturating_duration_since(t).as_secs_f64() * 1e3),
+        })
+    }
+
+    fn joints(&self) -> Option<JointsReport> {
+        let f = self.last_feedback?;
+        let cfg = self.joint_config.as_ref()?;
+        let mut read = 0;
+        let mut oldest_us = 0u32;
+        let angles_deg = (0..LEGS)
+            .map(|leg| {
+                (0..JOINTS_PER_LEG)
+                    .map(|j| {
+                        let i = leg * JOINTS_PER_LEG + j;
+                        let age = f.position_age_us[i];
+                        (age != NOT_AVAILABLE_US).then(|| {
+                            read += 1;
+                            oldest_us = oldest_us.max(age);
+                            cfg[leg][j].counts_to_theta(f.position[i]).to_degrees()
+                        })
+                    })
+                    .collect()
+            })
+            .collect();
+        Some(JointsReport {
+            angles_deg,
+            read,
+            oldest_ms: (read > 0).then(|| f64::from(oldest_us) * 1e-3),
         })
     }
 

@@ -135,6 +135,7 @@ mod tests {
             }],
             bus: None,
             motion: None,
+            joints: None,
         }
     }
 

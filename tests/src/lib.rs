@@ -77,10 +77,14 @@ impl System {
         let dir = tempfile::tempdir().expect("temporary directory");
         let (port, web_port, foxglove_port) = (free_port(), free_port(), free_port());
         let config = dir.path().join("hexapod.toml");
+        // The thesis protocol: the sync read's response slots (about 140 µs each) do not
+        // survive a pseudo-terminal on a busy 2-core machine (its transfers are SCHED_OTHER
+        // kworkers; slot violations were seen in one run of four). Sync is checked exactly in
+        // virtual time (the replays) and measured on the pty by `bench bus_sync`.
         std::fs::write(
             &config,
             format!(
-                "[teleop]\nport = {port}\n[web]\nport = {web_port}\n[foxglove]\nport = {foxglove_port}\n"
+                "[teleop]\nport = {port}\n[web]\nport = {web_port}\n[foxglove]\nport = {foxglove_port}\n[bus]\nprotocol = \"thesis\"\n"
             ),
         )
         .expect("config");

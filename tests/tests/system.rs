@@ -59,8 +59,8 @@ fn demo_walk_is_traced_followed_and_survives_an_ik_kill() {
 
     // Walk a while, then kill ik.
     std::thread::sleep(Duration::from_secs(3));
-    // With sync reads (protocol auto against the simulator) the status shows every joint's
-    // measured angle.
+    // The status shows every joint's measured angle: after 3 s the reads (two a cycle with the
+    // thesis protocol, all 30 with sync) have reached every servo.
     let joints = hexapod_tests::status(&sys)
         .map(|s| s["joints"].clone())
         .unwrap_or_default();

@@ -26,8 +26,8 @@ use hexapod_benches::{bench_mode, timer_cost, Machine, Summary, Table, Unit};
 
 use hexapod_bus::bus_loop::BusLoop;
 use hexapod_bus::rules::Rules;
-use hexapod_bus::schedule::{Action, ScheduleConfig, Scheduler, TargetsIn, WireEvent};
-use hexapod_bus::trace::{self, Dir, Record, Trace};
+use hexapod_bus::schedule::{trace_of, Action, ScheduleConfig, Scheduler, TargetsIn, WireEvent};
+use hexapod_bus::trace;
 use hexapod_bus::virtual_time::{IdealServos, VirtualIo, VirtualLine};
 use hexapod_node::clock::{now_us as monotonic_us, sleep_until_ns, Clock, MonotonicClock};
 use hexapod_replay::line::SimLine;
@@ -78,19 +78,7 @@ fn cycle_bench(t: &mut Table, reads: u8, cycles: usize) {
             periods.push(r.period_us);
         }
     }
-    let records: Vec<Record> = events
-        .iter()
-        .enumerate()
-        .map(|(i, e)| Record {
-            line: i + 2,
-            t_us: e.t_us,
-            dir: if e.tx { Dir::Tx } else { Dir::Rx },
-            bytes: e.frame().to_vec(),
-            cycle_start: e.cycle_start,
-            restart: false,
-        })
-        .collect();
-    let summary = trace::check(&Trace::new(sc.baud, records), Rules::THESIS);
+    let summary = trace::check(&trace_of(sc.baud, &events), Rules::THESIS);
     let lost_busy: u64 = io
         .line
         .sim()

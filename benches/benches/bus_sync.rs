@@ -28,8 +28,8 @@ use hexapod_benches::{bench_mode, Machine, Summary, Table, Unit};
 use hexapod_bus::bus_loop::{BusIo, BusLoop};
 use hexapod_bus::port::{RealIo, SerialLine};
 use hexapod_bus::rules::{frame_us, Rules};
-use hexapod_bus::schedule::{ScheduleConfig, Scheduler, WireEvent};
-use hexapod_bus::trace::{self, Dir, Record, Summary as Check, Trace};
+use hexapod_bus::schedule::{trace_of, ScheduleConfig, Scheduler, WireEvent};
+use hexapod_bus::trace::{self, Summary as Check};
 use hexapod_bus::virtual_time::VirtualIo;
 use hexapod_node::clock::{now_us as monotonic_us, MonotonicClock};
 use hexapod_replay::line::SimLine;
@@ -160,19 +160,7 @@ fn run<I: BusIo>(sc: ScheduleConfig, io: &mut I, cycles: usize, t0: u64) -> Run 
             last_rx[id] = Some(e.t_us);
         }
     }
-    let records: Vec<Record> = events
-        .iter()
-        .enumerate()
-        .map(|(i, e)| Record {
-            line: i + 2,
-            t_us: e.t_us,
-            dir: if e.tx { Dir::Tx } else { Dir::Rx },
-            bytes: e.frame().to_vec(),
-            cycle_start: e.cycle_start,
-            restart: false,
-        })
-        .collect();
-    let check = trace::check(&Trace::new(sc.baud, records), Rules::THESIS);
+    let check = trace::check(&trace_of(sc.baud, &events), Rules::THESIS);
     let c = *bus.scheduler().counters();
     Run {
         periods_us: periods,

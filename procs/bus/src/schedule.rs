@@ -432,6 +432,29 @@ impl WireEvent {
     pub fn frame(&self) -> &[u8] {
         &self.bytes[..usize::from(self.len)]
     }
+
+    /// The trace record of this frame, at line `line` of the trace file.
+    pub fn record(&self, line: usize) -> crate::trace::Record {
+        crate::trace::Record {
+            line,
+            t_us: self.t_us,
+            dir: if self.tx { Dir::Tx } else { Dir::Rx },
+            bytes: self.frame().to_vec(),
+            cycle_start: self.cycle_start,
+            restart: false,
+        }
+    }
+}
+
+/// The trace of `events` held in memory (what a checker or a test reads without a file):
+/// records numbered from line 2, after the header.
+pub fn trace_of(baud: u32, events: &[WireEvent]) -> crate::trace::Trace {
+    let records = events
+        .iter()
+        .enumerate()
+        .map(|(i, e)| e.record(i + 2))
+        .collect();
+    crate::trace::Trace::new(baud, records)
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -1619,7 +1642,7 @@ impl Scheduler {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::trace::{self, Record, Trace};
+    use crate::trace::{self, Trace};
     use crate::virtual_time::{Faults, IdealServos, VirtualIo};
     use servo_fw::registers::Register;
 
@@ -1697,20 +1720,7 @@ mod tests {
         }
 
         fn trace(&self) -> Trace {
-            let records = self
-                .events
-                .iter()
-                .enumerate()
-                .map(|(i, e)| Record {
-                    line: i + 2,
-                    t_us: e.t_us,
-                    dir: if e.tx { trace::Dir::Tx } else { trace::Dir::Rx },
-                    bytes: e.frame().to_vec(),
-                    cycle_start: e.cycle_start,
-                    restart: false,
-                })
-                .collect();
-            Trace::new(self.s().config().baud, records)
+            trace_of(self.s().config().baud, &self.events)
         }
     }
 

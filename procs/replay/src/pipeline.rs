@@ -318,14 +318,7 @@ pub fn record(
                 if ev.cycle_start {
                     next_line += 1;
                 }
-                records.push(Record {
-                    line: next_line,
-                    t_us: ev.t_us,
-                    dir: if ev.tx { Dir::Tx } else { Dir::Rx },
-                    bytes: ev.frame().to_vec(),
-                    cycle_start: ev.cycle_start,
-                    restart: false,
-                });
+                records.push(ev.record(next_line));
                 next_line += 1;
             })
             .map_err(ReplayError::Schedule)?;

@@ -21,9 +21,6 @@
 //! Violations are counted by the scheduler's online checker and by the trace checker over
 //! every recorded frame.
 
-use std::sync::Arc;
-use std::time::Duration;
-
 use hexapod_benches::{bench_mode, Machine, Summary, Table, Unit};
 use hexapod_bus::bus_loop::{BusIo, BusLoop};
 use hexapod_bus::port::{RealIo, SerialLine};
@@ -35,7 +32,7 @@ use hexapod_node::clock::{now_us as monotonic_us, MonotonicClock};
 use hexapod_replay::line::SimLine;
 use hexapod_servo_sim::bus::BusSim;
 use hexapod_servo_sim::config::SimConfig;
-use hexapod_servo_sim::shell::{self as sim_shell, ShellFlags, ShellOptions};
+use hexapod_servo_sim::shell::{self as sim_shell, ShellOptions};
 use rt_config::{BusProtocol, EchoMode};
 use shm_types::JointTargets;
 
@@ -191,19 +188,7 @@ fn pty_run(case: Case, cycles: usize) -> Result<Run, String> {
         baud: 1_000_000,
         sim: SimConfig::default(),
     };
-    let flags = Arc::new(ShellFlags::default());
-    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-    let sim = {
-        let flags = Arc::clone(&flags);
-        std::thread::spawn(move || {
-            sim_shell::run(&opts, &flags, |pty| {
-                let _ = ready_tx.send(pty.slave_path().to_owned());
-            })
-        })
-    };
-    ready_rx
-        .recv_timeout(Duration::from_secs(60))
-        .map_err(|e| format!("simulator not ready: {e}"))?;
+    let sim = sim_shell::spawn(&opts).map_err(|e| format!("simulator not ready: {e}"))?;
     let sc = config(case, true);
     let port = SerialLine::open(&link, sc.baud).map_err(|e| e.to_string())?;
     let mut io = RealIo {
@@ -212,8 +197,7 @@ fn pty_run(case: Case, cycles: usize) -> Result<Run, String> {
     };
     let t0 = monotonic_us();
     let r = run(sc, &mut io, cycles, t0);
-    flags.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let _ = sim.join();
+    drop(sim);
     Ok(r)
 }
 

@@ -10,9 +10,6 @@
 //! Timeouts are generous (the simulator shares two CPUs with the rest of the test suite), so
 //! the test asserts behaviour, not speed.
 
-use std::sync::Arc;
-use std::time::Duration;
-
 use hexapod_bus::bus_loop::BusLoop;
 use hexapod_bus::port::{RealIo, SerialLine};
 use hexapod_bus::rules::Rules;
@@ -20,7 +17,7 @@ use hexapod_bus::schedule::{ScheduleConfig, Scheduler};
 use hexapod_bus::trace::{self, Dir, Record, Trace};
 use hexapod_node::clock::{now_us as monotonic_us, MonotonicClock};
 use hexapod_servo_sim::config::SimConfig;
-use hexapod_servo_sim::shell::{self as sim_shell, ShellFlags, ShellOptions};
+use hexapod_servo_sim::shell::{self as sim_shell, ShellOptions};
 use rt_config::EchoMode;
 use shm_types::JointTargets;
 
@@ -33,19 +30,7 @@ fn the_bus_drives_the_simulated_servos_over_a_pty_within_the_rules() {
         baud: 1_000_000,
         sim: SimConfig::default(),
     };
-    let flags = Arc::new(ShellFlags::default());
-    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-    let sim = {
-        let flags = Arc::clone(&flags);
-        std::thread::spawn(move || {
-            sim_shell::run(&opts, &flags, |pty| {
-                ready_tx.send(pty.slave_path().to_owned()).unwrap();
-            })
-        })
-    };
-    ready_rx
-        .recv_timeout(Duration::from_secs(60))
-        .expect("simulator ready");
+    let sim = sim_shell::spawn(&opts).expect("simulator ready");
 
     let cfg = rt_config::Config::default();
     let joints: Vec<_> = cfg.robot.joints_in_bus_order().collect();
@@ -85,8 +70,7 @@ fn the_bus_drives_the_simulated_servos_over_a_pty_within_the_rules() {
         })
         .expect("cycle");
     }
-    flags.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let summary = sim.join().unwrap().expect("simulator ran");
+    let summary = sim.stop().expect("simulator ran");
     assert!(std::fs::symlink_metadata(&link).is_err(), "link removed");
 
     // The trace, as the writer thread would write it, parsed back and checked.

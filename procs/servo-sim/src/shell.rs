@@ -26,6 +26,8 @@
 use std::io;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
 use std::time::Instant;
 
 use rustix::event::{PollFd, PollFlags};
@@ -257,8 +259,13 @@ pub fn run(
     flags: &ShellFlags,
     on_ready: impl FnOnce(&Pty),
 ) -> Result<ShellSummary, ShellError> {
-    let mut shell = Shell::open(opts)?;
+    let shell = Shell::open(opts)?;
     on_ready(shell.pty());
+    serve(shell, flags)
+}
+
+/// Serves the line until `flags.stop`.
+fn serve(mut shell: Shell, flags: &ShellFlags) -> Result<ShellSummary, ShellError> {
     while !flags.stop.load(Ordering::Relaxed) {
         if flags.dump.swap(false, Ordering::Relaxed) {
             eprint!("{}", shell.report());
@@ -266,6 +273,77 @@ pub fn run(
         shell.poll(std::time::Duration::from_micros(MAX_SLEEP_US))?;
     }
     Ok(shell.finish())
+}
+
+/// The simulator served by a thread of the calling process, for tests and benches that
+/// drive it over its pty: the link exists when [`spawn`] returns. [`Background::stop`]
+/// ends it and returns the summary; dropping it stops it too.
+#[derive(Debug)]
+pub struct Background {
+    flags: Arc<ShellFlags>,
+    slave: PathBuf,
+    thread: Option<JoinHandle<Result<ShellSummary, ShellError>>>,
+}
+
+/// Opens the simulator's pty and link (as [`run`]) and serves it from a new thread.
+///
+/// # Errors
+/// [`ShellError`] of [`Shell::open`]; [`ShellError::Io`] if no thread can be started.
+pub fn spawn(opts: &ShellOptions) -> Result<Background, ShellError> {
+    let shell = Shell::open(opts)?;
+    let slave = shell.pty().slave_path().to_owned();
+    let flags = Arc::new(ShellFlags::default());
+    let thread_flags = Arc::clone(&flags);
+    let thread = std::thread::Builder::new()
+        .name("servo-sim".into())
+        .spawn(move || serve(shell, &thread_flags))
+        .map_err(ShellError::Io)?;
+    Ok(Background {
+        flags,
+        slave,
+        thread: Some(thread),
+    })
+}
+
+impl Background {
+    /// The pty's slave device (what the link points to).
+    pub fn slave_path(&self) -> &std::path::Path {
+        &self.slave
+    }
+
+    /// The flags the serving thread watches (e.g. `dump`).
+    pub fn flags(&self) -> &ShellFlags {
+        &self.flags
+    }
+
+    /// Stops the simulator and returns its summary; the link is removed.
+    ///
+    /// # Errors
+    /// What the serving thread failed with; [`ShellError::Io`] if it panicked.
+    pub fn stop(mut self) -> Result<ShellSummary, ShellError> {
+        self.join()
+    }
+
+    fn join(&mut self) -> Result<ShellSummary, ShellError> {
+        self.flags.stop.store(true, Ordering::Relaxed);
+        match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(ShellError::Io(io::Error::other(
+                "servo-sim thread panicked",
+            ))),
+            None => Err(ShellError::Io(io::Error::other(
+                "servo-sim already stopped",
+            ))),
+        }
+    }
+}
+
+impl Drop for Background {
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.join();
+        }
+    }
 }
 
 /// The per-servo counters as a text table (what SIGUSR1 and the exit print).

@@ -40,20 +40,8 @@ fn a_serialport_host_reads_a_position_through_the_pty() {
             ..SimConfig::default()
         },
     };
-    let flags = Arc::new(ShellFlags::default());
-    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-    let sim = {
-        let flags = Arc::clone(&flags);
-        std::thread::spawn(move || {
-            shell::run(&opts, &flags, |pty| {
-                ready_tx.send(pty.slave_path().to_owned()).unwrap();
-            })
-        })
-    };
-    let slave = ready_rx
-        .recv_timeout(Duration::from_secs(30))
-        .expect("simulator ready");
-    assert_eq!(std::fs::read_link(&link).unwrap(), slave);
+    let sim = shell::spawn(&opts).expect("simulator ready");
+    assert_eq!(std::fs::read_link(&link).unwrap(), sim.slave_path());
 
     let mut port = serialport::new(link.to_string_lossy(), 1_000_000)
         .timeout(Duration::from_secs(10))
@@ -91,8 +79,7 @@ fn a_serialport_host_reads_a_position_through_the_pty() {
     assert_eq!((r.id, r.data.as_slice()), (12, &[2u8][..]));
 
     drop(port);
-    flags.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let summary = sim.join().unwrap().expect("simulator ran");
+    let summary = sim.stop().expect("simulator ran");
     assert!(
         std::fs::symlink_metadata(&link).is_err(),
         "link removed on exit"
@@ -129,15 +116,7 @@ fn a_sync_read_of_30_servos_through_the_pty() {
         baud: 1_000_000,
         sim: SimConfig::default(),
     };
-    let flags = Arc::new(ShellFlags::default());
-    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-    let sim = {
-        let flags = Arc::clone(&flags);
-        std::thread::spawn(move || shell::run(&opts, &flags, |_| ready_tx.send(()).unwrap()))
-    };
-    ready_rx
-        .recv_timeout(Duration::from_secs(30))
-        .expect("simulator ready");
+    let sim = shell::spawn(&opts).expect("simulator ready");
     let mut port = serialport::new(link.to_string_lossy(), 1_000_000)
         .timeout(Duration::from_secs(10))
         .open_native()
@@ -168,8 +147,7 @@ fn a_sync_read_of_30_servos_through_the_pty() {
     }
 
     drop(port);
-    flags.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let summary = sim.join().unwrap().expect("simulator ran");
+    let summary = sim.stop().expect("simulator ran");
     assert_eq!(summary.bus.collisions, 0);
     assert!(summary
         .reports

@@ -9,11 +9,27 @@
 //! configuration) at their recorded times, shifted by 100 ms so that broadcast writes of the
 //! case's gains can go first, as a bus writes them at enable time. Every 1 ms every servo whose
 //! motor is on is sampled: present position (register 3, the firmware's calibrated reading)
-//! minus the target last written to it, in degrees, from 0.3 s after its motor was switched
-//! on ("after start-up"). The peak current is the largest motor current magnitude of any
+//! minus the target last written to it, in degrees, from 0.5 s after its motor was switched
+//! on ("after start-up": the first move takes each servo from where it stood at power-up to
+//! the standing pose, up to the largest start-up move printed, which at the set-point
+//! limiter's 7 rad/s takes up to 0.4 s). The peak current is the largest motor current magnitude of any
 //! servo at any plant sub-step in the same window. The step is `servo-sim`'s step experiment
 //! (`hexapod servo step`): 135° → 225°, target streamed every 10 ms, current sampled every
 //! control cycle against the 2.5 A protection.
+//!
+//! Beside the error against the target, each case reports the error of the servo's own
+//! reference (`Servo::reference`: the set point the PID steers to, after the set-point
+//! limiter) against the same target: what a servo that followed its reference exactly would
+//! show. It is the share of the error that the protocol (the thesis's move over the write
+//! interval trails the target by one write period, 5.84 ms with sync writes) and the limits
+//! cause, not the motor.
+//!
+//! The walk comes twice: as recorded (the default gait timing, `gait.lift_time_s` 0.15 s),
+//! and re-recorded here from the same teleop logs (`walk-tripod.log`, `turn.log`) with the
+//! lift and placement stretched to `gait.lift_time_s` = 0.25 s, the longest the tripod's
+//! T/2 swing allows. The target speeds of both are printed first: the recorded walk asks up
+//! to 628°/s of the femur servos, more than the motor's no-load speed at 6 V (462°/s,
+//! `MotorParams::rds3225`).
 //!
 //! `cargo bench -p hexapod-benches --bench servo_tracking`
 
@@ -26,25 +42,30 @@ use hexapod_servo_sim::config::SimConfig;
 use hexapod_servo_sim::step::{simulate_step, StepSpec};
 use servo_fw::protocol::{AnyRequest, Operation, Payload, Request, BROADCAST_ID};
 use servo_fw::registers::counts_to_rad;
-use servo_fw::{PidGains, Register};
+use servo_fw::{FeedForward, Limits, PidGains, Register};
 
 const OFFSET_US: u64 = 100_000;
 const SAMPLE_US: u64 = 1_000;
-const START_UP_US: u64 = 300_000;
+const START_UP_US: u64 = 500_000;
 
 /// One set of gains.
 struct Case {
     name: &'static str,
     gains: PidGains,
-    kv: f32,
-    kf: f32,
+    ff: FeedForward,
+    limits: Limits,
 }
 
 #[derive(Default)]
 struct Walk {
     errors_deg: Vec<f64>,
+    reference_deg: Vec<f64>,
     peak_current_a: f64,
     trips: u64,
+    /// The largest error: (error °, time µs in the trace, servo ID, reference − target °).
+    worst: (f64, u64, usize, f64),
+    /// The largest distance from a servo's position to its target when its motor went on, °.
+    startup_move_deg: f64,
 }
 
 fn walk(trace: &Trace, sim: &SimConfig, case: &Case, out: &mut Walk) {
@@ -55,8 +76,11 @@ fn walk(trace: &Trace, sim: &SimConfig, case: &Case, out: &mut Walk) {
         (Register::Kp, case.gains.kp),
         (Register::Ki, case.gains.ki),
         (Register::Kd, case.gains.kd),
-        (Register::Kv, case.kv),
-        (Register::Kf, case.kf),
+        (Register::Kv, case.ff.kv),
+        (Register::Kf, case.ff.kf),
+        (Register::Ka, case.ff.ka),
+        (Register::SpeedLimit, case.limits.speed_rad_s),
+        (Register::AccelLimit, case.limits.accel_rad_s2),
     ];
     let mut buf = [0u8; servo_fw::protocol::MAX_FRAME_LEN];
     for (k, (reg, v)) in setup.iter().enumerate() {
@@ -78,7 +102,14 @@ fn walk(trace: &Trace, sim: &SimConfig, case: &Case, out: &mut Walk) {
                 let Some(s) = bus.servo_mut(i) else { continue };
                 let on = s.firmware().motor_enabled();
                 match (on, on_since[i]) {
-                    (true, None) => on_since[i] = Some(*next),
+                    (true, None) => {
+                        on_since[i] = Some(*next);
+                        if let Some(tc) = target[i] {
+                            let pos = s.firmware().present_position();
+                            let d = (counts_to_rad(pos) - counts_to_rad(tc)).to_degrees().abs();
+                            out.startup_move_deg = out.startup_move_deg.max(d);
+                        }
+                    }
                     (false, _) => on_since[i] = None,
                     _ => {}
                 }
@@ -91,6 +122,12 @@ fn walk(trace: &Trace, sim: &SimConfig, case: &Case, out: &mut Walk) {
                 let pos = s.firmware().present_position();
                 let e = (counts_to_rad(pos) - counts_to_rad(tc)).to_degrees();
                 out.errors_deg.push(e.abs());
+                let r = f64::from(s.firmware().reference().position_rad);
+                let re = (r - counts_to_rad(tc)).to_degrees().abs();
+                out.reference_deg.push(re);
+                if e.abs() > out.worst.0 {
+                    out.worst = (e.abs(), *next - OFFSET_US, first_id + i, re);
+                }
             }
             *next += SAMPLE_US;
         }
@@ -138,11 +175,63 @@ fn pct(sorted: &[f64], q: f64) -> f64 {
     sorted[rank - 1]
 }
 
+/// The target speeds of a walk, °/s: every pair of consecutive target writes to a servo.
+fn target_speeds(trace: &Trace) -> Vec<f64> {
+    let mut last: std::collections::HashMap<u8, (u64, u16)> = Default::default();
+    let mut out = Vec::new();
+    let mut seen = |id: u8, t: u64, data: &[u8]| {
+        if let [a, b] = data {
+            let c = u16::from_le_bytes([*a, *b]);
+            if let Some((t0, c0)) = last.insert(id, (t, c)) {
+                if t > t0 {
+                    let d = (counts_to_rad(c) - counts_to_rad(c0)).to_degrees().abs();
+                    out.push(d / ((t - t0) as f64 * 1e-6));
+                }
+            }
+        }
+    };
+    for r in trace.records.iter().filter(|r| r.dir == Dir::Tx) {
+        match AnyRequest::parse_bytes(&r.bytes) {
+            Ok(AnyRequest::Single(req)) if req.register == Register::TargetPosition as u8 => {
+                if let Operation::Write(data) = req.op {
+                    seen(req.id, r.t_us, data.as_slice());
+                }
+            }
+            Ok(AnyRequest::SyncWrite(w)) if w.register() == Register::TargetPosition => {
+                for id in 0..=servo_fw::registers::ID_MAX {
+                    if let Some(data) = w.data_for(id) {
+                        seen(id, r.t_us, data);
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    out.sort_by(f64::total_cmp);
+    out
+}
+
+/// The walk's teleop logs re-recorded with `project` (virtual time, the replay pipeline).
+fn rerecord(root: &Path, project: &rt_config::Config) -> Vec<Trace> {
+    let limits = hexapod_teleop::protocol::Limits::from_config(project);
+    ["walk-tripod", "turn"]
+        .iter()
+        .map(|n| {
+            let p = root.join(format!("tests/traces/{n}.log"));
+            let text = std::fs::read_to_string(&p).expect("teleop log");
+            let log = hexapod_replay::log::parse(&text, &limits).expect("log parses");
+            let rec = hexapod_replay::pipeline::record(&log, project, &Default::default())
+                .expect("the walk records");
+            trace::parse(&rec.trace_text()).expect("trace parses")
+        })
+        .collect()
+}
+
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let project = rt_config::Config::default();
     let sim = sim_config(&project);
-    let traces: Vec<Trace> = ["walk-tripod", "turn"]
+    let recorded: Vec<Trace> = ["walk-tripod", "turn"]
         .iter()
         .map(|n| {
             let p = root.join(format!("tests/traces/{n}.trace"));
@@ -150,82 +239,161 @@ fn main() {
             trace::parse(&text).expect("trace parses")
         })
         .collect();
+    let mut slow_lift = project.clone();
+    slow_lift.gait.lift_time_s = 0.25;
+    let walks = [
+        ("recorded walk (lift_time_s 0.15)", recorded),
+        ("walk with lift_time_s 0.25", rerecord(&root, &slow_lift)),
+    ];
+    println!("## Target speeds asked by the walks (consecutive target writes)\n");
+    println!("| walk | writes | p50 °/s | p90 °/s | p99 °/s | max °/s | > 390°/s |");
+    println!("|---|---|---|---|---|---|---|");
+    for (name, traces) in &walks {
+        let mut v: Vec<f64> = traces.iter().flat_map(target_speeds).collect();
+        v.sort_by(f64::total_cmp);
+        println!(
+            "| {name} | {} | {:.0} | {:.0} | {:.0} | {:.0} | {} |",
+            v.len(),
+            pct(&v, 0.5),
+            pct(&v, 0.9),
+            pct(&v, 0.99),
+            v.last().copied().unwrap_or(f64::NAN),
+            v.iter().filter(|&&s| s > 390.0).count()
+        );
+    }
+    println!(
+        "\nThe simulated motor's no-load speed at 6 V: {:.0}°/s; with the set-point limiter's \
+         85 % drive budget and K_V 0.73, K_F 0.09: {:.0}°/s.\n",
+        hexapod_servo_sim::plant::MotorParams::rds3225()
+            .no_load_speed_rad_s()
+            .to_degrees(),
+        f64::from((0.85 * 6.0 - 0.09) / 0.73_f32).to_degrees()
+    );
     let thesis = PidGains::THESIS;
+    // Feed-forward from the simulated motor (`MotorParams::rds3225`, referred to the output):
+    // K_V = K_e + b·R/(η K_e), K_F = τ_c·R/(η K_e), K_A = J·R/(η K_e).
+    let ff = FeedForward {
+        kv: 0.73,
+        kf: 0.09,
+        ka: 0.0,
+    };
+    let ffa = FeedForward { ka: 0.018, ..ff };
+    let limited = Limits {
+        speed_rad_s: 7.0,
+        accel_rad_s2: 180.0,
+    };
     let cases = [
         Case {
             name: "thesis (K_P 4, K_I 1e-4, K_D 0.01)",
             gains: thesis,
-            kv: 0.0,
-            kf: 0.0,
+            ff: FeedForward::OFF,
+            limits: Limits::NONE,
         },
         Case {
-            name: "K_I 20 (integral band), no feed-forward",
-            gains: PidGains { ki: 20.0, ..thesis },
-            kv: 0.0,
-            kf: 0.0,
-        },
-        Case {
-            name: "feed-forward K_V 0.73, K_F 0.09",
+            name: "K_V 0.73, K_F 0.09",
             gains: thesis,
-            kv: 0.73,
-            kf: 0.09,
+            ff,
+            limits: Limits::NONE,
         },
         Case {
-            name: "feed-forward + K_I 20",
-            gains: PidGains { ki: 20.0, ..thesis },
-            kv: 0.73,
-            kf: 0.09,
-        },
-        Case {
-            name: "feed-forward + K_P 8, K_I 20",
-            gains: PidGains {
-                kp: 8.0,
-                ki: 20.0,
-                ..thesis
-            },
-            kv: 0.73,
-            kf: 0.09,
-        },
-        Case {
-            name: "feed-forward + K_P 16, K_I 20, K_D 0.02",
+            name: "K_V, K_F + K_P 16, K_I 20, K_D 0.02 (last session's best)",
             gains: PidGains {
                 kp: 16.0,
                 ki: 20.0,
                 kd: 0.02,
             },
-            kv: 0.73,
-            kf: 0.09,
+            ff,
+            limits: Limits::NONE,
+        },
+        Case {
+            name: "limits 7 rad/s, 180 rad/s² + K_V, K_F, K_A 0.018, K_P 8, K_I 20",
+            gains: PidGains {
+                kp: 8.0,
+                ki: 20.0,
+                ..thesis
+            },
+            ff: ffa,
+            limits: limited,
+        },
+        Case {
+            name: "limits 7 rad/s, 180 rad/s² + K_V, K_F, K_A 0.018, K_P 16, K_I 20, K_D 0.02",
+            gains: PidGains {
+                kp: 16.0,
+                ki: 20.0,
+                kd: 0.02,
+            },
+            ff: ffa,
+            limits: limited,
+        },
+        Case {
+            name: "limits 7 rad/s, 220 rad/s² + K_V, K_F, K_A 0.018, K_P 16, K_I 20, K_D 0.02",
+            gains: PidGains {
+                kp: 16.0,
+                ki: 20.0,
+                kd: 0.02,
+            },
+            ff: ffa,
+            limits: Limits {
+                accel_rad_s2: 220.0,
+                ..limited
+            },
         },
     ];
-    println!("## Walk: read-back position − last target, after start-up\n");
-    println!("| case | samples | p50 ° | p90 ° | max ° | peak current A | trips |");
-    println!("|---|---|---|---|---|---|---|");
-    for case in &cases {
-        let mut w = Walk::default();
-        for t in &traces {
-            walk(t, &sim, case, &mut w);
-        }
-        w.errors_deg.sort_by(f64::total_cmp);
+    for (walk_name, traces) in &walks {
+        let mut worst = Vec::new();
+        println!("## {walk_name}: read-back position − last target, after start-up\n");
         println!(
-            "| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
-            case.name,
-            w.errors_deg.len(),
-            pct(&w.errors_deg, 0.5),
-            pct(&w.errors_deg, 0.9),
-            w.errors_deg.last().copied().unwrap_or(f64::NAN),
-            w.peak_current_a,
-            w.trips
+            "| case | samples | p50 ° | p90 ° | max ° | reference − target p90 ° | max ° | peak current A | trips |"
         );
+        println!("|---|---|---|---|---|---|---|---|---|");
+        for case in &cases {
+            let mut w = Walk::default();
+            for t in traces {
+                walk(t, &sim, case, &mut w);
+            }
+            w.errors_deg.sort_by(f64::total_cmp);
+            w.reference_deg.sort_by(f64::total_cmp);
+            println!(
+                "| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
+                case.name,
+                w.errors_deg.len(),
+                pct(&w.errors_deg, 0.5),
+                pct(&w.errors_deg, 0.9),
+                w.errors_deg.last().copied().unwrap_or(f64::NAN),
+                pct(&w.reference_deg, 0.9),
+                w.reference_deg.last().copied().unwrap_or(f64::NAN),
+                w.peak_current_a,
+                w.trips
+            );
+            worst.push(format!(
+                "- {}: {:.2}° at {:.3} s of the trace, servo {} (its reference {:.2}° off); \
+                 largest start-up move {:.0}°",
+                case.name,
+                w.worst.0,
+                w.worst.1 as f64 * 1e-6,
+                w.worst.2,
+                w.worst.3,
+                w.startup_move_deg
+            ));
+        }
+        println!("\nLargest errors:\n");
+        for line in &worst {
+            println!("{line}");
+        }
+        println!();
     }
-    println!("\nGoal: p90 ≤ 1.5°, max ≤ 4°, peak current ≤ 2.5 A.\n");
+    println!("Goal: p90 ≤ 1.5°, max ≤ 4°, peak current ≤ 2.5 A.\n");
     println!("## 90° step (135° → 225°), target streamed every 10 ms\n");
     println!("| case | t within 1° (stays) s | t90 s | overshoot ° | peak current A | tripped |");
     println!("|---|---|---|---|---|---|");
     for case in &cases {
         let spec = StepSpec {
             gains: case.gains,
-            kv: case.kv,
-            kf: case.kf,
+            kv: case.ff.kv,
+            kf: case.ff.kf,
+            ka: case.ff.ka,
+            speed_limit_rad_s: case.limits.speed_rad_s,
+            accel_limit_rad_s2: case.limits.accel_rad_s2,
             ..StepSpec::default()
         };
         match simulate_step(&spec) {

@@ -12,6 +12,7 @@
 //! | [`registers`] | table 2.5 | register numbers, sizes, ranges, typed values |
 //! | [`pid`] | 2.4.1, 2.4.3 | PID (eq. 2.2) with saturation and anti-windup; **units of the gains** |
 //! | [`profile`] | 2.4.2 | motion profiles 0, 1, 2 (eq. 2.3–2.12) |
+//! | [`limiter`] | beyond | set-point speed and acceleration limits, acceleration feed-forward (registers 26–28) |
 //! | [`spline`] | 2.4.4 | not-a-knot cubic spline (eq. 2.13–2.18), solved in fixed arrays |
 //! | [`calibration`] | 2.4.4 | angle ↔ ADC through the spline and its exact inverse |
 //! | [`storage`] | 2.5.1 | ID and baud rate kept across power cycles |
@@ -48,6 +49,9 @@
 //! | 15..=21 | calibration points | 4 | rw, staged, persistent | f32 ADC counts at 45° + 45°·k (extension) |
 //! | 22 | calibration commit | 1 | rw | 1 apply and store the staged points (error 3 if not monotonic), 0 discard |
 //! | 23 | position ADC | 2 | read-only | raw potentiometer sample, counts (extension) |
+//! | 24, 25 | K_V, K_F | 4 | rw | f32 finite ≥ 0: velocity (V·s/rad) and friction (V) feed-forward, power-up 0 (extension) |
+//! | 26 | K_A | 4 | rw | f32 finite ≥ 0: acceleration feed-forward, V·s²/rad, power-up 0 (extension) |
+//! | 27, 28 | speed, acceleration limit | 4 | rw | f32 finite ≥ 0: set-point limits, rad/s and rad/s², 0 = none (power-up; extension) |
 //!
 //! Details and diagrams: [`protocol`], [`registers`].
 //!
@@ -178,6 +182,7 @@
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 
 pub mod calibration;
+pub mod limiter;
 pub mod pid;
 pub mod profile;
 pub mod protocol;
@@ -187,6 +192,7 @@ pub mod spline;
 pub mod storage;
 
 pub use calibration::{Calibration, CalibrationError, CalibrationPoint};
+pub use limiter::{Limiter, Limits};
 pub use pid::{FeedForward, Pid, PidGains};
 pub use profile::{Move, ProfileKind};
 pub use protocol::ErrorCode;

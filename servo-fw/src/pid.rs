@@ -68,24 +68,43 @@ pub const INTEGRAL_BAND_V: f32 = 0.1;
 /// Set-point speed over which the friction feed-forward fades in, rad/s (about 6°/s).
 pub const FRICTION_SPEED_RAD_S: f32 = 0.1;
 
-/// Feed-forward gains (registers 24 and 25, this project's extension; see the module docs).
+/// Feed-forward gains (registers 24, 25 and 26, this project's extension; see the module
+/// docs and [`crate::limiter`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FeedForward {
     /// Velocity feed-forward K_V, V·s/rad (at the output shaft).
     pub kv: f32,
     /// Friction feed-forward K_F, V.
     pub kf: f32,
+    /// Acceleration feed-forward K_A, V·s²/rad (at the output shaft).
+    pub ka: f32,
 }
 
 impl FeedForward {
     /// Off (power-up): the thesis's loop.
-    pub const OFF: Self = Self { kv: 0.0, kf: 0.0 };
+    pub const OFF: Self = Self {
+        kv: 0.0,
+        kf: 0.0,
+        ka: 0.0,
+    };
 
-    /// Whether both gains are finite and non-negative (the register rule).
+    /// Whether every gain is finite and non-negative (the register rule).
     pub fn is_valid(&self) -> bool {
-        [self.kv, self.kf]
+        [self.kv, self.kf, self.ka]
             .iter()
             .all(|g| g.is_finite() && *g >= 0.0)
+    }
+
+    /// The feed-forward voltage for a set point moving at `speed_rad_s` with acceleration
+    /// `accel_rad_s2`, V: [`FeedForward::voltage`] plus `K_A · accel` (a non-finite
+    /// acceleration counts as 0; bounded to ±10⁶ V).
+    pub fn voltage_with_accel(&self, speed_rad_s: f32, accel_rad_s2: f32) -> f32 {
+        let a = if accel_rad_s2.is_finite() {
+            accel_rad_s2
+        } else {
+            0.0
+        };
+        (self.voltage(speed_rad_s) + self.ka * a).clamp(-TERM_LIMIT_V, TERM_LIMIT_V)
     }
 
     /// The feed-forward voltage for a set-point speed `speed_rad_s`, V (0 for a non-finite
@@ -325,12 +344,25 @@ mod tests {
 
     #[test]
     fn feedforward_adds_before_saturation() {
-        let ff = FeedForward { kv: 0.72, kf: 0.1 };
+        let ff = FeedForward {
+            kv: 0.72,
+            kf: 0.1,
+            ka: 0.02,
+        };
+        assert!((ff.voltage_with_accel(2.0, 10.0) - (1.44 + 0.1 + 0.2)).abs() < 1e-5);
+        assert_eq!(ff.voltage_with_accel(0.0, f32::NAN), 0.0);
         assert!((ff.voltage(2.0) - (1.44 + 0.1)).abs() < 1e-6);
         assert!((ff.voltage(-0.05) - (-0.036 - 0.05)).abs() < 1e-6);
         assert_eq!(ff.voltage(0.0), 0.0);
         assert_eq!(ff.voltage(f32::NAN), 0.0);
-        assert!(FeedForward::OFF.is_valid() && !FeedForward { kv: -1.0, kf: 0.0 }.is_valid());
+        assert!(
+            FeedForward::OFF.is_valid()
+                && !FeedForward {
+                    kv: -1.0,
+                    ..FeedForward::OFF
+                }
+                .is_valid()
+        );
         let mut pid = Pid::new(PidGains::THESIS, T_CYCLE_S, 6.0);
         assert!((pid.step_with_feedforward(0.0, 1.5) - 1.5).abs() < 1e-6);
         assert_eq!(pid.step_with_feedforward(1.0, 5.0), 6.0);

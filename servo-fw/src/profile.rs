@@ -147,6 +147,16 @@ impl Move {
         self.x0 + t * (c1 + t * (c2 + t * c3))
     }
 
+    /// Set-point acceleration at `t_s`, rad/s²: the second derivative on `[0, T)`, 0 outside
+    /// it (profile 0's Dirac impulses at the ends are not represented: 0).
+    pub fn acceleration(&self, t_s: f32) -> f32 {
+        if !(t_s >= 0.0 && t_s < self.duration_s) {
+            return 0.0;
+        }
+        let [_, c2, c3] = self.c;
+        2.0 * c2 + 6.0 * t_s * c3
+    }
+
     /// Set-point speed at `t_s`, rad/s: the derivative of the polynomial on `[0, T]`
     /// (both ends included, so the boundary conditions can be checked), 0 outside it.
     pub fn velocity(&self, t_s: f32) -> f32 {

@@ -20,8 +20,11 @@
 //! | 23 | position ADC | 2 | read-only | the last potentiometer sample, ADC counts |
 //! | 24 | K_V | 4 | rw | f32 V·s/rad, finite, ≥ 0: velocity feed-forward ([`crate::pid`]); power-up 0 |
 //! | 25 | K_F | 4 | rw | f32 V, finite, ≥ 0: friction feed-forward ([`crate::pid`]); power-up 0 |
+//! | 26 | K_A | 4 | rw | f32 V·s²/rad, finite, ≥ 0: acceleration feed-forward ([`crate::limiter`]); power-up 0 |
+//! | 27 | speed limit | 4 | rw | f32 rad/s, finite, ≥ 0: set-point speed limit ([`crate::limiter`]); 0 = none, power-up 0 |
+//! | 28 | acceleration limit | 4 | rw | f32 rad/s², finite, ≥ 0: set-point acceleration limit ([`crate::limiter`]); 0 = none, power-up 0 |
 //!
-//! Registers 13 to 25 are this project's extensions (docs/PROTOCOL.md): a servo without
+//! Registers 13 to 28 are this project's extensions (docs/PROTOCOL.md): a servo without
 //! them (the thesis firmware) answers any access to them with error 3, like an unknown
 //! register. Registers 15..=21 are staged: writing them changes nothing until 1 is written to
 //! register 22, which builds the calibration spline through the seven points (error 3 and no
@@ -127,6 +130,12 @@ pub enum Register {
     Kv = 24,
     /// 25: friction feed-forward K_F, V (extension).
     Kf = 25,
+    /// 26: acceleration feed-forward K_A, V·s²/rad (extension).
+    Ka = 26,
+    /// 27: set-point speed limit, rad/s, 0 = none (extension).
+    SpeedLimit = 27,
+    /// 28: set-point acceleration limit, rad/s², 0 = none (extension).
+    AccelLimit = 28,
 }
 
 /// Register number of calibration point 0; point `k` is `CAL_FIRST + k`.
@@ -134,7 +143,7 @@ pub const CAL_FIRST: u8 = 15;
 
 impl Register {
     /// Every register, in number order.
-    pub const ALL: [Self; 26] = [
+    pub const ALL: [Self; 29] = [
         Self::Id,
         Self::BaudRate,
         Self::ResponseMode,
@@ -161,6 +170,9 @@ impl Register {
         Self::PositionAdc,
         Self::Kv,
         Self::Kf,
+        Self::Ka,
+        Self::SpeedLimit,
+        Self::AccelLimit,
     ];
 
     /// The register with this number, `None` if there is none.
@@ -192,6 +204,9 @@ impl Register {
             23 => Some(Self::PositionAdc),
             24 => Some(Self::Kv),
             25 => Some(Self::Kf),
+            26 => Some(Self::Ka),
+            27 => Some(Self::SpeedLimit),
+            28 => Some(Self::AccelLimit),
             _ => None,
         }
     }
@@ -205,6 +220,9 @@ impl Register {
             | Self::Kd
             | Self::Kv
             | Self::Kf
+            | Self::Ka
+            | Self::SpeedLimit
+            | Self::AccelLimit
             | Self::Current
             | Self::Temperature => 4,
             Self::Cal0
@@ -408,6 +426,12 @@ pub enum RegisterValue {
     Kv(f32),
     /// Register 25: friction feed-forward K_F, V (see [`crate::pid`]).
     Kf(f32),
+    /// Register 26: acceleration feed-forward K_A, V·s²/rad (see [`crate::limiter`]).
+    Ka(f32),
+    /// Register 27: set-point speed limit, rad/s, 0 = none (see [`crate::limiter`]).
+    SpeedLimit(f32),
+    /// Register 28: set-point acceleration limit, rad/s², 0 = none (see [`crate::limiter`]).
+    AccelLimit(f32),
 }
 
 fn u8_of(data: &[u8]) -> u8 {
@@ -460,6 +484,9 @@ impl RegisterValue {
             Self::PositionAdc(_) => Register::PositionAdc,
             Self::Kv(_) => Register::Kv,
             Self::Kf(_) => Register::Kf,
+            Self::Ka(_) => Register::Ka,
+            Self::SpeedLimit(_) => Register::SpeedLimit,
+            Self::AccelLimit(_) => Register::AccelLimit,
         }
     }
 
@@ -480,6 +507,9 @@ impl RegisterValue {
             | Self::Kd(v)
             | Self::Kv(v)
             | Self::Kf(v)
+            | Self::Ka(v)
+            | Self::SpeedLimit(v)
+            | Self::AccelLimit(v)
             | Self::Current(v) => Payload::from_f32(v),
             Self::Temperature(t) => Payload::from_f32(t.unwrap_or(f32::NAN)),
             Self::Calibration { adc, .. } => Payload::from_f32(adc),
@@ -551,6 +581,9 @@ impl RegisterValue {
             Register::Kd => Self::Kd(gain(f32_of(data))?),
             Register::Kv => Self::Kv(gain(f32_of(data))?),
             Register::Kf => Self::Kf(gain(f32_of(data))?),
+            Register::Ka => Self::Ka(gain(f32_of(data))?),
+            Register::SpeedLimit => Self::SpeedLimit(gain(f32_of(data))?),
+            Register::AccelLimit => Self::AccelLimit(gain(f32_of(data))?),
             Register::Current => match f32_of(data) {
                 v if v.is_finite() && v > 0.0 => Self::Current(v),
                 _ => return Err(out),
@@ -597,6 +630,9 @@ impl RegisterValue {
             Register::Kd => Self::Kd(finite(f32_of(data))?),
             Register::Kv => Self::Kv(finite(f32_of(data))?),
             Register::Kf => Self::Kf(finite(f32_of(data))?),
+            Register::Ka => Self::Ka(finite(f32_of(data))?),
+            Register::SpeedLimit => Self::SpeedLimit(finite(f32_of(data))?),
+            Register::AccelLimit => Self::AccelLimit(finite(f32_of(data))?),
             Register::Current => Self::Current(finite(f32_of(data))?),
             Register::ResponseDelay => Self::ResponseDelay(u8_of(data)),
             Register::MeasurementRatio => Self::MeasurementRatio(u8_of(data)),
@@ -657,7 +693,10 @@ mod tests {
         let sizes: std::vec::Vec<u8> = Register::ALL.iter().map(|r| r.size()).collect();
         assert_eq!(
             sizes,
-            [1, 1, 1, 2, 2, 1, 1, 4, 4, 4, 4, 1, 1, 1, 4, 4, 4, 4, 4, 4, 4, 4, 1, 2, 4, 4]
+            [
+                1, 1, 1, 2, 2, 1, 1, 4, 4, 4, 4, 1, 1, 1, 4, 4, 4, 4, 4, 4, 4, 4, 1, 2, 4, 4, 4, 4,
+                4
+            ]
         );
         for (n, r) in Register::ALL.iter().enumerate() {
             assert_eq!(Register::from_u8(n as u8), Some(*r));
@@ -665,13 +704,22 @@ mod tests {
             assert_eq!(r.is_persistent(), n < 2 || (15..=21).contains(&n));
             assert_eq!(r.is_extension(), n >= 13);
         }
-        assert_eq!(Register::from_u8(26), None);
+        assert_eq!(Register::from_u8(29), None);
     }
 
     #[test]
     fn write_rules() {
         use RegisterError::*;
-        assert_eq!(w(26, &[0]), Err(UnknownRegister(26)));
+        assert_eq!(w(29, &[0]), Err(UnknownRegister(29)));
+        assert_eq!(
+            w(27, &7.0f32.to_le_bytes()),
+            Ok(RegisterValue::SpeedLimit(7.0))
+        );
+        assert_eq!(
+            w(28, &f32::NAN.to_le_bytes()),
+            Err(OutOfRange(Register::AccelLimit))
+        );
+        assert_eq!(w(26, &0.02f32.to_le_bytes()), Ok(RegisterValue::Ka(0.02)));
         assert_eq!(w(24, &0.7f32.to_le_bytes()), Ok(RegisterValue::Kv(0.7)));
         assert_eq!(
             w(25, &(-0.1f32).to_le_bytes()),

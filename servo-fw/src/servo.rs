@@ -15,6 +15,7 @@
 use core::fmt;
 
 use crate::calibration::{Calibration, CALIBRATION_POINTS};
+use crate::limiter::{DriveBudget, Limiter, Limits, Reference, DRIVE_BUDGET};
 use crate::pid::{FeedForward, Pid, PidGains, T_CYCLE_S};
 use crate::profile::{Move, ProfileKind};
 use crate::protocol::{
@@ -327,6 +328,8 @@ pub struct Servo<S: Storage> {
     // Control.
     pid: Pid,
     feedforward: FeedForward,
+    limits: Limits,
+    limiter: Limiter,
     motion: Move,
     move_start_us: u64,
     last_target_write_us: Option<u64>,
@@ -400,6 +403,8 @@ impl<S: Storage> Servo<S> {
             measurement_ratio: config.default_measurement_ratio,
             pid: Pid::new(config.default_gains, config.t_cycle_s, config.supply_v),
             feedforward: FeedForward::OFF,
+            limits: Limits::NONE,
+            limiter: Limiter::at_rest(0.0),
             motion: Move::hold(0.0),
             move_start_us: 0,
             last_target_write_us: None,
@@ -550,15 +555,30 @@ impl<S: Storage> Servo<S> {
         if self.seed_pending {
             self.seed(now_us, adc_position);
         }
-        let p_ref = self.set_point_rad(now_us);
+        let t = now_us.saturating_sub(self.move_start_us) as f32 * 1e-6;
+        let budget = DriveBudget {
+            kv: self.feedforward.kv,
+            kf: self.feedforward.kf,
+            ka: self.feedforward.ka,
+            volts: DRIVE_BUDGET * self.config.supply_v,
+        };
+        let r = self.limiter.step(
+            self.motion.position(t),
+            self.motion.velocity(t),
+            self.motion.acceleration(t),
+            self.limits,
+            budget,
+            self.config.t_cycle_s,
+        );
         let adc_max = f64::from(self.config.adc_max);
         let set = self
             .calibration
-            .angle_to_adc(f64::from(p_ref))
+            .angle_to_adc(f64::from(r.position_rad))
             .clamp(0.0, adc_max);
         let error_v = (set - f64::from(adc_position)) as f32 * self.config.adc_volts_per_count;
-        let t = now_us.saturating_sub(self.move_start_us) as f32 * 1e-6;
-        let ff = self.feedforward.voltage(self.motion.velocity(t));
+        let ff = self
+            .feedforward
+            .voltage_with_accel(r.speed_rad_s, r.accel_rad_s2);
         let u = self.pid.step_with_feedforward(error_v, ff);
         let u = if u.is_finite() { u } else { 0.0 };
         self.last_output_v = u;
@@ -636,7 +656,20 @@ impl<S: Storage> Servo<S> {
         self.tx.pending
     }
 
-    /// Set point of the motion profile at `now_us`, rad (the angle the PID steers to).
+    /// The reference the PID steered to in the last control step ([`crate::limiter`]): the
+    /// motion profile's set point when no limit is set (registers 27, 28), else the limited
+    /// one.
+    pub const fn reference(&self) -> Reference {
+        self.limiter.reference()
+    }
+
+    /// The set-point limits (registers 27 and 28).
+    pub const fn limits(&self) -> Limits {
+        self.limits
+    }
+
+    /// Set point of the motion profile at `now_us`, rad (the angle the PID steers to when no
+    /// set-point limit is set; see [`Servo::reference`]).
     pub fn set_point_rad(&self, now_us: u64) -> f32 {
         let t = now_us.saturating_sub(self.move_start_us) as f32 * 1e-6;
         self.motion.position(t)
@@ -702,6 +735,9 @@ impl<S: Storage> Servo<S> {
             Register::PositionAdc => RegisterValue::PositionAdc(self.last_adc.unwrap_or(0)),
             Register::Kv => RegisterValue::Kv(self.feedforward.kv),
             Register::Kf => RegisterValue::Kf(self.feedforward.kf),
+            Register::Ka => RegisterValue::Ka(self.feedforward.ka),
+            Register::SpeedLimit => RegisterValue::SpeedLimit(self.limits.speed_rad_s),
+            Register::AccelLimit => RegisterValue::AccelLimit(self.limits.accel_rad_s2),
         }
     }
 
@@ -1030,6 +1066,9 @@ impl<S: Storage> Servo<S> {
             }
             RegisterValue::Kv(kv) => self.feedforward.kv = kv,
             RegisterValue::Kf(kf) => self.feedforward.kf = kf,
+            RegisterValue::Ka(ka) => self.feedforward.ka = ka,
+            RegisterValue::SpeedLimit(v) => self.limits.speed_rad_s = v,
+            RegisterValue::AccelLimit(a) => self.limits.accel_rad_s2 = a,
             RegisterValue::Current(limit) => self.current_limit_a = limit,
             RegisterValue::ResponseDelay(d) => self.response_delay = d,
             RegisterValue::MeasurementRatio(r) => {
@@ -1111,6 +1150,7 @@ impl<S: Storage> Servo<S> {
         };
         self.move_start_us = now_us;
         self.seed_pending = false;
+        self.limiter = Limiter::at_rest(here_f);
         self.pid.reset();
     }
 

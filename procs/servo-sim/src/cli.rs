@@ -86,6 +86,15 @@ pub struct StepArgs {
     /// Friction feed-forward K_F, V (register 25).
     #[arg(long, default_value_t = 0.0)]
     pub kf: f32,
+    /// Acceleration feed-forward K_A, V·s²/rad (register 26).
+    #[arg(long, default_value_t = 0.0)]
+    pub ka: f32,
+    /// Set-point speed limit, rad/s (register 27; 0 = none).
+    #[arg(long, default_value_t = 0.0)]
+    pub speed_limit: f32,
+    /// Set-point acceleration limit, rad/s² (register 28; 0 = none).
+    #[arg(long, default_value_t = 0.0)]
+    pub accel_limit: f32,
     /// Start angle, degrees (45..315).
     #[arg(long, default_value_t = 135.0)]
     pub from_deg: f64,
@@ -246,6 +255,9 @@ fn run_step(a: &StepArgs) -> Result<(), String> {
             },
             kv: a.kv,
             kf: a.kf,
+            ka: a.ka,
+            speed_limit_rad_s: a.speed_limit,
+            accel_limit_rad_s2: a.accel_limit,
             from_deg: a.from_deg,
             to_deg: a.to_deg,
             seconds: a.seconds,
@@ -401,6 +413,9 @@ mod tests {
             kd: PidGains::THESIS.kd,
             kv: 0.0,
             kf: 0.0,
+            ka: 0.0,
+            speed_limit: 0.0,
+            accel_limit: 0.0,
             from_deg: 135.0,
             to_deg: 225.0,
             seconds: 1.0,

@@ -39,6 +39,12 @@ pub struct StepSpec {
     pub kv: f32,
     /// Friction feed-forward K_F written to register 25, V (0: off).
     pub kf: f32,
+    /// Acceleration feed-forward K_A written to register 26, V·s²/rad (0: off).
+    pub ka: f32,
+    /// Set-point speed limit written to register 27, rad/s (0: none, the thesis's set point).
+    pub speed_limit_rad_s: f32,
+    /// Set-point acceleration limit written to register 28, rad/s² (0: none).
+    pub accel_limit_rad_s2: f32,
     /// Start angle, degrees.
     pub from_deg: f64,
     /// Target angle, degrees (45…315).
@@ -70,6 +76,9 @@ impl Default for StepSpec {
             gains: PidGains::THESIS,
             kv: 0.0,
             kf: 0.0,
+            ka: 0.0,
+            speed_limit_rad_s: 0.0,
+            accel_limit_rad_s2: 0.0,
             from_deg: 135.0,
             to_deg: 225.0,
             seconds: 1.0,
@@ -202,6 +211,17 @@ pub fn simulate_step(spec: &StepSpec) -> Result<StepResponse, StepError> {
         Request::write(ID, Register::Kd as u8, Payload::from_f32(spec.gains.kd)),
         Request::write(ID, Register::Kv as u8, Payload::from_f32(spec.kv)),
         Request::write(ID, Register::Kf as u8, Payload::from_f32(spec.kf)),
+        Request::write(ID, Register::Ka as u8, Payload::from_f32(spec.ka)),
+        Request::write(
+            ID,
+            Register::SpeedLimit as u8,
+            Payload::from_f32(spec.speed_limit_rad_s),
+        ),
+        Request::write(
+            ID,
+            Register::AccelLimit as u8,
+            Payload::from_f32(spec.accel_limit_rad_s2),
+        ),
         Request::write(
             ID,
             Register::Profile as u8,
@@ -275,7 +295,7 @@ pub fn simulate_step(spec: &StepSpec) -> Result<StepResponse, StepError> {
             samples.push(StepSample {
                 t_s: (t - t0) as f64 * 1e-6,
                 target_deg: spec.to_deg,
-                set_point_deg: f64::from(servo.firmware().set_point_rad(t)).to_degrees(),
+                set_point_deg: f64::from(servo.firmware().reference().position_rad).to_degrees(),
                 position_deg: plant.angle_deg(),
                 current_a: servo.current_sample_a(),
                 voltage_v: f64::from(volts),

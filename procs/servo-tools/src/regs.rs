@@ -60,6 +60,9 @@ pub const fn name(reg: Register) -> &'static str {
         Register::PositionAdc => "adc",
         Register::Kv => "kv",
         Register::Kf => "kf",
+        Register::Ka => "ka",
+        Register::SpeedLimit => "speed-limit",
+        Register::AccelLimit => "accel-limit",
     }
 }
 
@@ -138,9 +141,11 @@ pub fn range_text(reg: Register) -> String {
         ),
         Register::MotorEnable => "on (1) or off (0)".into(),
         Register::Profile => "linear (0), quadratic (1) or cubic (2)".into(),
-        Register::Kp | Register::Ki | Register::Kd | Register::Kv | Register::Kf => {
+        Register::Kp | Register::Ki | Register::Kd | Register::Kv | Register::Kf | Register::Ka => {
             "a finite number >= 0".into()
         }
+        Register::SpeedLimit => "a speed in rad/s, >= 0 (0: no limit)".into(),
+        Register::AccelLimit => "an acceleration in rad/s², >= 0 (0: no limit)".into(),
         Register::Current => "a current limit in A, > 0".into(),
         Register::ResponseDelay => "0..=255 units of 10 µs (or e.g. 200us)".into(),
         Register::MeasurementRatio => "1..=255".into(),
@@ -209,6 +214,9 @@ pub fn parse_value(reg: Register, text: &str) -> Result<RegisterValue, String> {
         Register::Kd => RegisterValue::Kd(parse_f32(reg, &t)?),
         Register::Kv => RegisterValue::Kv(parse_f32(reg, &t)?),
         Register::Kf => RegisterValue::Kf(parse_f32(reg, &t)?),
+        Register::Ka => RegisterValue::Ka(parse_f32(reg, &t)?),
+        Register::SpeedLimit => RegisterValue::SpeedLimit(parse_f32(reg, &t)?),
+        Register::AccelLimit => RegisterValue::AccelLimit(parse_f32(reg, &t)?),
         Register::Current => RegisterValue::Current(parse_f32(reg, &t)?),
         Register::ResponseDelay => {
             let units = if let Some(us) = t.strip_suffix("us").or_else(|| t.strip_suffix("µs")) {
@@ -308,6 +316,14 @@ pub fn show(value: &RegisterValue) -> String {
         RegisterValue::PositionAdc(a) => format!("{a} ADC counts"),
         RegisterValue::Kv(v) => format!("{v} V·s/rad"),
         RegisterValue::Kf(v) => format!("{v} V"),
+        RegisterValue::Ka(v) => format!("{v} V·s²/rad"),
+        RegisterValue::SpeedLimit(v) if v > 0.0 => {
+            format!("{v} rad/s ({:.0}°/s)", f64::from(v).to_degrees())
+        }
+        RegisterValue::AccelLimit(v) if v > 0.0 => {
+            format!("{v} rad/s² ({:.0}°/s²)", f64::from(v).to_degrees())
+        }
+        RegisterValue::SpeedLimit(_) | RegisterValue::AccelLimit(_) => "0 (no limit)".into(),
     }
 }
 

@@ -78,6 +78,63 @@ pub struct BusConfig {
     /// Record every frame to this file (ARCHITECTURE.md section 8).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trace: Option<PathBuf>,
+    /// Controller settings written to every servo when the bus enables the motors
+    /// (`[bus.gains]`).
+    #[serde(default)]
+    pub gains: ServoGains,
+}
+
+/// Position-controller settings the bus writes to every servo, by broadcast, each time it
+/// enables the motors (at start, after motors-off and after a re-initialisation), before
+/// the motor-enable writes (`[bus.gains]`). A key left out is not written: the servo keeps its
+/// power-up value (the thesis's gains K_P 4, K_I 0.0001, K_D 0.01, and 0 for the extensions
+/// K_V, K_F, K_A and the limits). Every value must be finite and >= 0. Registers 24–28 are
+/// extensions (docs/PROTOCOL.md): a servo with the thesis firmware refuses them, which the
+/// bus reports as a warning. Units: K_P V/V, K_I 1/s, K_D s, K_V V·s/rad, K_F V,
+/// K_A V·s²/rad (servo_fw::pid, servo_fw::limiter).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoGains {
+    /// Proportional gain K_P, V/V (register 7).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kp: Option<f32>,
+    /// Integral gain K_I, 1/s (register 8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ki: Option<f32>,
+    /// Derivative gain K_D, s (register 9).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kd: Option<f32>,
+    /// Velocity feed-forward K_V, V·s/rad (register 24, extension).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kv: Option<f32>,
+    /// Friction feed-forward K_F, V (register 25, extension).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kf: Option<f32>,
+    /// Acceleration feed-forward K_A, V·s²/rad (register 26, extension).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ka: Option<f32>,
+    /// Set-point speed limit, rad/s, 0 = none (register 27, extension).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_limit_radps: Option<f32>,
+    /// Set-point acceleration limit, rad/s², 0 = none (register 28, extension).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub accel_limit_radps2: Option<f32>,
+}
+
+impl ServoGains {
+    /// Every setting with its key and servo register number, in register order.
+    pub fn entries(&self) -> [(&'static str, u8, Option<f32>); 8] {
+        [
+            ("kp", 7, self.kp),
+            ("ki", 8, self.ki),
+            ("kd", 9, self.kd),
+            ("kv", 24, self.kv),
+            ("kf", 25, self.kf),
+            ("ka", 26, self.ka),
+            ("speed_limit_radps", 27, self.speed_limit_radps),
+            ("accel_limit_radps2", 28, self.accel_limit_radps2),
+        ]
+    }
 }
 
 impl BusConfig {

@@ -73,7 +73,7 @@ use std::sync::OnceLock;
 
 use serde::{Deserialize, Serialize};
 
-pub use bus::{BusConfig, BusProtocol, EchoMode, ServoSimConfig, SUPPORTED_BAUDS};
+pub use bus::{BusConfig, BusProtocol, EchoMode, ServoGains, ServoSimConfig, SUPPORTED_BAUDS};
 pub use error::{ConfigError, Issue, Location};
 pub use gait::GaitConfig;
 pub use launch::{LaunchManifest, ProcessEntry, RestartKind, RestartPolicy};

@@ -378,6 +378,14 @@ impl Config {
 
     fn check_bus(&self, ck: &mut Checker) {
         let b = &self.bus;
+        for (key, _, v) in b.gains.entries() {
+            if let Some(v) = v {
+                let key = format!("bus.gains.{key}");
+                if ck.finite(&key, f64::from(v)) && v < 0.0 {
+                    ck.fail(key, format!("must be >= 0, got {v}"));
+                }
+            }
+        }
         if !SUPPORTED_BAUDS.contains(&b.baud) {
             ck.fail(
                 "bus.baud",

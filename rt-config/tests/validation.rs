@@ -118,6 +118,41 @@ fn non_finite_values_are_rejected() {
 }
 
 #[test]
+fn servo_gains_must_be_finite_and_not_negative() {
+    expect_mod(|c| c.bus.gains.kv = Some(-0.1), "bus.gains.kv");
+    expect_mod(
+        |c| c.bus.gains.accel_limit_radps2 = Some(f32::NAN),
+        "bus.gains.accel_limit_radps2",
+    );
+    expect_key(
+        "[bus.gains]
+kp = -1.0
+",
+        "bus.gains.kp",
+    );
+    expect_key(
+        "[bus.gains]
+k_p = 4.0
+",
+        "bus.gains.k_p",
+    );
+    let c = Config::from_toml_str(
+        "[bus.gains]
+kp = 16.0
+ka = 0.018
+",
+        "test.toml",
+    )
+    .unwrap();
+    assert_eq!((c.bus.gains.kp, c.bus.gains.ka), (Some(16.0), Some(0.018)));
+    assert_eq!(c.bus.gains.ki, None, "a key left out is not written");
+    assert_eq!(
+        Config::default().bus.gains,
+        rt_config::ServoGains::default()
+    );
+}
+
+#[test]
 fn unknown_keys_are_errors_with_line_and_column() {
     let e = expect_key("[bus]\nbaud = 9600\nbogus = 1\n", "bus.bogus");
     let msg = e.to_string();

@@ -38,6 +38,9 @@ pub struct CycleTelemetry {
     pub reopens: u64,
     /// `input_time_ns` of the joint targets in use (stamped into every message).
     pub input_time_ns: u64,
+    /// Servos with the thesis firmware that refuse `[bus.gains]` extension registers
+    /// (`Scheduler::gains_refused`), for the shell's warning.
+    pub gains_refused: u8,
 }
 
 /// The RT thread's end of the telemetry hand-off: a preallocated wait-free ring and a wake-up

@@ -21,6 +21,7 @@
 use rt_config::JointConfig;
 use rt_config::{BusProtocol, EchoMode};
 use servo_fw::protocol::ErrorCode;
+use servo_fw::registers::Register;
 
 use crate::rules::{frame_us, Rules};
 use crate::trace::{CheckConfig, CheckEvent, Checker, Dir};
@@ -79,6 +80,9 @@ pub struct ScheduleConfig {
     pub protocol: BusProtocol,
     /// Sync protocol: a sync read of all positions every this many cycles (0: never).
     pub sync_read_every: u8,
+    /// Controller settings broadcast in every enabling cycle (`[bus.gains]`; none set: none
+    /// written, the servos keep their power-up values).
+    pub gains: rt_config::ServoGains,
 }
 
 impl ScheduleConfig {
@@ -101,6 +105,7 @@ impl ScheduleConfig {
             idle_cycle_us: 9000,
             protocol: bus.protocol,
             sync_read_every: bus.sync_read_every,
+            gains: bus.gains,
         }
     }
 }
@@ -124,6 +129,7 @@ impl Default for ScheduleConfig {
             motors_off_after_us: Some(2_000_000),
             idle_cycle_us: 9000,
             protocol: BusProtocol::Thesis,
+            gains: rt_config::ServoGains::default(),
             sync_read_every: 1,
         }
     }
@@ -344,6 +350,9 @@ pub struct Counters {
     /// Bytes of echoes that came back after their echo timeout, consumed as echo (never
     /// recorded or parsed as servo bytes).
     pub late_echo_bytes: u64,
+    /// Broadcast writes of `[bus.gains]` settings sent (each enabling cycle sends one per
+    /// configured setting).
+    pub gain_writes: u64,
 }
 
 /// Summary of one completed cycle.
@@ -979,6 +988,46 @@ impl Scheduler {
                 self.push_plan(s, kind, 0);
             }
         }
+        self.push_gain_writes();
+    }
+
+    /// In an enabling cycle (motors still off), the broadcast writes of the configured
+    /// `[bus.gains]`, after the cycle's other frames; the next cycle enables the motors.
+    /// Servos that lost their RAM registers (a re-initialisation) get them again this way.
+    fn push_gain_writes(&mut self) {
+        if self.safety != SafetyState::Enabling {
+            return;
+        }
+        for (_, register, value) in self.cfg.gains.entries() {
+            if let Some(v) = value {
+                let kind = FrameKind::Gain {
+                    register,
+                    bits: v.to_bits(),
+                };
+                self.push_plan(0, kind, 0);
+            }
+        }
+    }
+
+    /// Servos known (from the protocol probe) to have the thesis firmware while `[bus.gains]`
+    /// sets one of the extension registers 24–28, which such a servo refuses: the bus writes
+    /// the gains anyway (the others apply them) and its shell warns. 0 under `protocol =
+    /// "thesis"`, which does not probe.
+    pub fn gains_refused(&self) -> u8 {
+        let extension = self
+            .cfg
+            .gains
+            .entries()
+            .iter()
+            .any(|(_, r, v)| *r >= Register::Kv as u8 && v.is_some());
+        if !extension {
+            return 0;
+        }
+        let n = self.servos[..self.n]
+            .iter()
+            .filter(|s| s.state.protocol_version.is_some_and(|v| v < 2))
+            .count();
+        n as u8
     }
 
     /// The first cycle of `auto` and `sync`: a read of register 13 of every servo.
@@ -1013,6 +1062,7 @@ impl Scheduler {
         if self.safety == SafetyState::Enabled && any_target {
             self.push_plan(0, FrameKind::SyncMotorEnable(true), 0);
         }
+        self.push_gain_writes();
     }
 
     fn push_plan(&mut self, servo: usize, kind: FrameKind, attempt: u8) -> bool {
@@ -1132,7 +1182,7 @@ impl Scheduler {
         let slot = &self.servos[usize::from(f.servo)];
         let gap = u64::from(self.cfg.rules.inter_frame_gap_us);
         let mut earliest = self.line_free_us.map_or(0, |t| t + gap);
-        if f.kind.is_sync() {
+        if f.kind.is_sync() || f.kind.is_broadcast() {
             // A sync frame lists every servo (a sync write of targets those that have one):
             // each must be ready, and sync writes keep their period.
             for s in &self.servos[..self.n] {
@@ -1185,6 +1235,9 @@ impl Scheduler {
                 }
             };
             (wire::BROADCAST_ID, len, listed)
+        } else if f.kind.is_broadcast() {
+            let id = wire::BROADCAST_ID;
+            (id, wire::emit(id, f.kind, &mut self.tx_buf), n)
         } else {
             let id = slot.state.id;
             (id, wire::emit(id, f.kind, &mut self.tx_buf), 1)
@@ -1227,9 +1280,16 @@ impl Scheduler {
                 self.cycle.reads = self.cycle.reads.saturating_add(listed as u16);
             }
             FrameKind::MotorEnable(_) | FrameKind::SyncMotorEnable(_) => {}
+            FrameKind::Gain { .. } => self.counters.gain_writes += 1,
         }
-        let sync = f.kind.is_sync();
-        if sync {
+        let sync = f.kind.is_sync() || f.kind.is_broadcast();
+        if f.kind.is_broadcast() {
+            // Every servo hears a broadcast and is busy as after any other frame to it.
+            let ready = end + self.cfg.rules.busy_us(false);
+            for s in &mut self.servos[..n] {
+                s.ready_at = s.ready_at.max(ready);
+            }
+        } else if sync {
             let ready = end + u64::from(self.cfg.rules.sync_busy_us);
             for s in &mut self.servos[..n] {
                 s.ready_at = s.ready_at.max(ready);
@@ -1848,6 +1908,74 @@ mod tests {
         assert_eq!(rig.cycle(Some(true)).safety, SafetyState::Active);
         let summary = trace::check(&rig.trace(), Rules::THESIS);
         assert!(summary.passed(), "{summary}");
+    }
+
+    #[test]
+    fn configured_gains_are_broadcast_in_every_enabling_cycle() {
+        let gains = rt_config::ServoGains {
+            kp: Some(16.0),
+            kv: Some(0.73),
+            ..Default::default()
+        };
+        let cfg = ScheduleConfig {
+            gains,
+            ..no_reads()
+        };
+        let mut rig = Rig::new(cfg, Faults::default());
+        rig.cycle(None);
+        let gain_frames = |rig: &Rig, from: usize| -> Vec<(u8, u8, f32)> {
+            rig.events[from..]
+                .iter()
+                .filter(|e| e.tx && e.frame()[6] == 4 && e.frame()[5] == 1)
+                .map(|e| {
+                    let f = e.frame();
+                    (f[4], f[7], f32::from_le_bytes([f[8], f[9], f[10], f[11]]))
+                })
+                .collect()
+        };
+        let before = rig.events.len();
+        let r = rig.cycle(Some(true));
+        assert_eq!(r.safety, SafetyState::Enabling);
+        assert_eq!((r.target_writes, r.frames), (30, 32));
+        assert_eq!(
+            gain_frames(&rig, before),
+            [(0xFE, 7, 16.0), (0xFE, 24, 0.73)]
+        );
+        // Not again while running ...
+        let before = rig.events.len();
+        for _ in 0..3 {
+            rig.cycle(Some(true));
+        }
+        assert!(gain_frames(&rig, before).is_empty());
+        // ... but after a re-initialisation.
+        rig.lp.on_reopened();
+        let before = rig.events.len();
+        assert_eq!(rig.cycle(Some(true)).safety, SafetyState::Enabling);
+        assert_eq!(gain_frames(&rig, before).len(), 2);
+        assert_eq!(rig.s().counters().gain_writes, 4);
+        assert_eq!(rig.s().gains_refused(), 0, "thesis protocol: not probed");
+        let summary = trace::check(&rig.trace(), Rules::THESIS);
+        assert!(summary.passed(), "{summary}");
+
+        // The sync protocol: after the targets' sync write, every servo ready again.
+        let mut rig = Rig::new(ScheduleConfig { gains, ..sync(1) }, Faults::default());
+        rig.cycle(Some(true));
+        let before = rig.events.len();
+        let r = rig.cycle(Some(true));
+        assert_eq!(r.safety, SafetyState::Enabling);
+        assert_eq!(gain_frames(&rig, before).len(), 2);
+        let summary = trace::check(&rig.trace(), Rules::THESIS);
+        assert!(summary.passed(), "{summary}");
+
+        // Old servos (probed as protocol 1) refuse K_V: a warning, the bus runs on.
+        let line = IdealServos::new(&ids(), 1_000_000, true, 40).with_protocol(1);
+        let mut rig = Rig::with_line(ScheduleConfig { gains, ..sync(1) }, line);
+        for _ in 0..4 {
+            rig.cycle(Some(true));
+        }
+        assert_eq!(rig.s().protocol(), ProtocolStatus::Thesis);
+        assert_eq!(rig.s().gains_refused(), 30);
+        assert_eq!(rig.s().counters().gain_writes, 2);
     }
 
     #[test]

@@ -161,9 +161,19 @@ pub fn run(args: &BusArgs) -> Result<(), NodeError> {
     let mut feedback_tx = p.publisher::<ServoFeedback>(false)?;
     let mut stats_tx = p.publisher::<BusStats>(false)?;
     let mut link_was_down = false;
+    let mut gains_warned = false;
     let port = opts.port.clone();
     let mut publish = |telemetry: &mut rtrb::Consumer<CycleTelemetry>, health: &mut Health| {
         while let Ok(t) = telemetry.pop() {
+            if t.gains_refused > 0 && !gains_warned {
+                gains_warned = true;
+                tracing::warn!(
+                    servos = t.gains_refused,
+                    "servos with the thesis firmware (protocol 1) refuse the [bus.gains] \
+                     extension registers 24-28 (kv, kf, ka, speed and acceleration limits): \
+                     they run with K_P, K_I, K_D only"
+                );
+            }
             // The RT thread does not log: its link transitions are reported here.
             let down = t.stats.state == shm_types::BusState::LinkDown.code();
             if down != link_was_down {
@@ -365,6 +375,7 @@ impl RtThread {
                 degraded: self.bus.had_io_error() || self.bus.link_down(),
                 reopens: self.bus.counters().reopens,
                 input_time_ns: self.bus.input_time_ns(),
+                gains_refused: self.bus.scheduler().gains_refused(),
             });
             if !posted {
                 telemetry_dropped += 1;

@@ -38,6 +38,14 @@ pub enum FrameKind {
     SyncMotorEnable(bool),
     /// Sync read of every servo's present position, in bus order.
     SyncReadPosition,
+    /// Broadcast write (ID FE, thesis protocol: nobody answers) of a 4-byte controller
+    /// setting, `[bus.gains]`: register number and the f32's bits.
+    Gain {
+        /// Register number (7–9, 24–28).
+        register: u8,
+        /// The value, `f32::to_bits`.
+        bits: u32,
+    },
 }
 
 impl FrameKind {
@@ -66,6 +74,11 @@ impl FrameKind {
         )
     }
 
+    /// True for a broadcast single write (every servo hears it and is busy after it).
+    pub fn is_broadcast(self) -> bool {
+        matches!(self, FrameKind::Gain { .. })
+    }
+
     /// True for a sync write (at most one per `Rules::sync_write_period_us`).
     pub fn is_sync_write(self) -> bool {
         matches!(self, FrameKind::SyncTargets | FrameKind::SyncMotorEnable(_))
@@ -76,6 +89,7 @@ impl FrameKind {
         match self {
             FrameKind::Target(_) => 12,
             FrameKind::MotorEnable(_) => 11,
+            FrameKind::Gain { .. } => 14,
             FrameKind::ReadPosition | FrameKind::ReadCurrent | FrameKind::ReadProtocol => 10,
             FrameKind::SyncTargets => protocol::REQUEST_MIN_LEN + 3 * n,
             FrameKind::SyncMotorEnable(_) => protocol::REQUEST_MIN_LEN + 2 * n,
@@ -117,6 +131,11 @@ pub(crate) fn request(id: u8, kind: FrameKind) -> Request {
             id,
             Register::ProtocolVersion as u8,
             Register::ProtocolVersion.size(),
+        ),
+        FrameKind::Gain { register, bits } => Request::write(
+            BROADCAST_ID,
+            register,
+            Payload::from_f32(f32::from_bits(bits)),
         ),
         // Sync frames are built by `emit_sync_write` / `emit_sync_read`; a single read of the
         // position is the harmless answer should one ever get here.

@@ -74,6 +74,7 @@ fn main() {
                 degraded: false,
                 reopens: 0,
                 input_time_ns: lp.input_time_ns(),
+                gains_refused: 0,
             });
             assert!(posted, "the outbox is drained every cycle");
             while let Ok(t) = telemetry.pop() {

@@ -211,6 +211,71 @@ fn target_speeds(trace: &Trace) -> Vec<f64> {
     out
 }
 
+/// The tuned settings as a user writes them (`[bus.gains]`, docs/PROTOCOL.md), with the
+/// slower lift the motor can follow.
+const TUNED_TOML: &str = "\
+[gait]
+lift_time_s = 0.25
+[bus.gains]
+kp = 16.0
+ki = 20.0
+kd = 0.02
+kv = 0.73
+kf = 0.09
+ka = 0.018
+speed_limit_radps = 7.0
+accel_limit_radps2 = 220.0
+";
+
+/// The errors the bus itself sees in a recorded trace: each position read (a 2-byte
+/// response; the sync protocol reads nothing else of that size) minus the target last
+/// written to the same servo, °, from 0.5 s after the first motor-enable frame.
+fn bus_read_errors(trace: &Trace) -> Vec<f64> {
+    let mut target: std::collections::HashMap<u8, u16> = Default::default();
+    let mut on_at = None;
+    let mut out = Vec::new();
+    for r in &trace.records {
+        if r.dir == Dir::Tx {
+            match AnyRequest::parse_bytes(&r.bytes) {
+                Ok(AnyRequest::Single(req)) if req.register == Register::TargetPosition as u8 => {
+                    if let Operation::Write(data) = req.op {
+                        if let [a, b] = data.as_slice() {
+                            target.insert(req.id, u16::from_le_bytes([*a, *b]));
+                        }
+                    }
+                }
+                Ok(AnyRequest::Single(req)) if req.register == Register::MotorEnable as u8 => {
+                    on_at.get_or_insert(r.t_us);
+                }
+                Ok(AnyRequest::SyncWrite(w)) if w.register() == Register::TargetPosition => {
+                    for id in 0..=servo_fw::registers::ID_MAX {
+                        if let Some([a, b]) = w.data_for(id) {
+                            target.insert(id, u16::from_le_bytes([*a, *b]));
+                        }
+                    }
+                }
+                Ok(AnyRequest::SyncWrite(w)) if w.register() == Register::MotorEnable => {
+                    on_at.get_or_insert(r.t_us);
+                }
+                _ => {}
+            }
+            continue;
+        }
+        let Some(t_on) = on_at else { continue };
+        if r.t_us < t_on + START_UP_US {
+            continue;
+        }
+        let Ok(f) = servo_fw::protocol::ResponseFrame::new_checked(&r.bytes[..]) else {
+            continue;
+        };
+        if let ([a, b], Some(tc)) = (f.data(), target.get(&f.id())) {
+            let pos = u16::from_le_bytes([*a, *b]);
+            out.push((counts_to_rad(pos) - counts_to_rad(*tc)).to_degrees().abs());
+        }
+    }
+    out
+}
+
 /// The walk's teleop logs re-recorded with `project` (virtual time, the replay pipeline).
 fn rerecord(root: &Path, project: &rt_config::Config) -> Vec<Trace> {
     let limits = hexapod_teleop::protocol::Limits::from_config(project);
@@ -382,6 +447,33 @@ fn main() {
         }
         println!();
     }
+    println!("## From the bus's own position reads (the issue's measurement)\n");
+    println!(
+        "The replay pipeline (gait, IK, bus, simulated servos) as recorded: the default \
+         configuration (thesis gains: nothing in `[bus.gains]`), and the tuned one \
+         (`[bus.gains]` written by the bus at enable time, `gait.lift_time_s` 0.25):\n"
+    );
+    println!("| configuration | reads | p50 ° | p90 ° | max ° |");
+    println!("|---|---|---|---|---|");
+    let tuned = rt_config::Config::from_toml_str(TUNED_TOML, "servo_tracking (tuned)")
+        .expect("the tuned configuration is valid");
+    let defaults = rerecord(&root, &project);
+    let tuned_walk = rerecord(&root, &tuned);
+    for (name, traces) in [
+        ("default (thesis gains)", &defaults),
+        ("tuned `[bus.gains]`, lift_time_s 0.25", &tuned_walk),
+    ] {
+        let mut e: Vec<f64> = traces.iter().flat_map(bus_read_errors).collect();
+        e.sort_by(f64::total_cmp);
+        println!(
+            "| {name} | {} | {:.2} | {:.2} | {:.2} |",
+            e.len(),
+            pct(&e, 0.5),
+            pct(&e, 0.9),
+            e.last().copied().unwrap_or(f64::NAN)
+        );
+    }
+    println!();
     println!("Goal: p90 ≤ 1.5°, max ≤ 4°, peak current ≤ 2.5 A.\n");
     println!("## 90° step (135° → 225°), target streamed every 10 ms\n");
     println!("| case | t within 1° (stays) s | t90 s | overshoot ° | peak current A | tripped |");

@@ -22,6 +22,9 @@
 use rustix::io::Errno;
 use shm_types::{BusState, BusStats, JointTargets, LinkState, ServoFeedback, NOT_AVAILABLE_US};
 
+mod state;
+pub use state::LoopState;
+
 use crate::schedule::{
     Action, CycleReport, SafetyState, ScheduleError, Scheduler, TargetsIn, WireEvent, MAX_SERVOS,
 };
@@ -63,7 +66,7 @@ impl<F: FnMut(u64) -> Option<JointTargets>> TargetSource for F {
 pub const LINK_DOWN_CYCLES: u32 = 10;
 
 /// Counters of the loop itself (beyond the scheduler's).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct LoopCounters {
     /// Port reads or writes that failed.
     pub io_errors: u64,

@@ -69,6 +69,13 @@ impl Outbox {
         self
     }
 
+    /// Wakes the consumer thread without posting.
+    pub fn wake_consumer(&self) {
+        if let Some(p) = &self.consumer {
+            p.unpark();
+        }
+    }
+
     /// Hands over one cycle's telemetry; false (and nothing queued) when the ring is full.
     pub fn post(&mut self, t: CycleTelemetry) -> bool {
         let ok = self.ring.push(t).is_ok();
@@ -97,6 +104,16 @@ impl TraceTap {
             t0_us,
             dropped: 0,
         }
+    }
+
+    /// The trace's time zero, µs on the clock of the wire events.
+    pub fn t0_us(&self) -> u64 {
+        self.t0_us
+    }
+
+    /// Moves the trace's time zero (a bus that took over goes on on its predecessor's).
+    pub fn set_t0_us(&mut self, t0_us: u64) {
+        self.t0_us = t0_us;
     }
 
     /// Whether frames are recorded.
@@ -173,11 +190,24 @@ impl TargetSource for ShmTargets {
     }
 }
 
+/// How a trace file begins.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TraceStart {
+    /// A new file: the header first.
+    New,
+    /// Appending to the trace of a bus that died before this one: a
+    /// [`trace::RESTART_MARK`] line first.
+    Restart,
+    /// Appending to the trace of the bus this one took over from (`hexapod swap bus`): a
+    /// [`trace::HANDOVER_MARK`] line first.
+    Handover,
+}
+
 /// Writes trace frames from the ring to `file` until `stop` is set and the ring is empty
 /// (the trace writer thread); returns the frames written. `t0_ns` (CLOCK_MONOTONIC at
-/// `t_us = 0`, the time the tap stamps frames from) goes in the header; with `append` the
-/// file already has the header of a bus before this one (same `t0_ns`), and a
-/// [`trace::RESTART_MARK`] line goes first instead.
+/// `t_us = 0`, the time the tap stamps frames from) goes in the header of a
+/// [`TraceStart::New`] file; when appending, the file already has the header of a bus before
+/// this one (same `t0_ns`) and a mark line goes first instead.
 ///
 /// # Errors
 /// The file's I/O error.
@@ -185,17 +215,17 @@ pub fn trace_writer(
     file: File,
     baud: u32,
     t0_ns: u64,
-    append: bool,
+    start: TraceStart,
     mut rx: rtrb::Consumer<WireEvent>,
     stop: &Stop,
 ) -> io::Result<u64> {
     let mut w = BufWriter::new(file);
-    if append {
-        // The predecessor's header stands (the opener cut a last line its death left
-        // unfinished).
-        trace::write_restart_mark(&mut w)?;
-    } else {
-        trace::write_header(&mut w, baud, Some(t0_ns))?;
+    // When appending the predecessor's header stands (the opener cut a last line a killed
+    // writer left unfinished).
+    match start {
+        TraceStart::New => trace::write_header(&mut w, baud, Some(t0_ns))?,
+        TraceStart::Restart => trace::write_restart_mark(&mut w)?,
+        TraceStart::Handover => trace::write_handover_mark(&mut w)?,
     }
     let mut frames = 0u64;
     loop {

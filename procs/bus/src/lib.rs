@@ -159,6 +159,7 @@ pub mod port;
 pub mod rules;
 pub mod schedule;
 pub mod shell;
+pub mod swap;
 pub mod trace;
 pub mod virtual_time;
 mod wire;

@@ -270,3 +270,59 @@ impl BusIo for RealIo {
         self.line.read_timeout(buf, timeout)
     }
 }
+
+/// Handing the line to another process (a hot swap of the bus, [`crate::swap`]).
+///
+/// The descriptors travel over a Unix socket (`SCM_RIGHTS`), so the new process holds the
+/// same open file descriptions: the exclusive `flock` belongs to the description and stays
+/// held, TIOCEXCL is a flag of the tty and stays set, and the line settings are the tty's.
+/// The old process must then not close its [`SerialLine`] normally: serialport's close clears
+/// TIOCEXCL (`TIOCNXCL`) for everyone; [`SerialLine::keep_until_exit`] leaves the
+/// descriptors to the kernel, which closes them at exit without touching the flag.
+impl SerialLine {
+    /// The two descriptors to hand over: the configured, locked one and the I/O one.
+    pub fn descriptors(&self) -> [std::os::fd::BorrowedFd<'_>; 2] {
+        use std::os::fd::{AsRawFd, BorrowedFd};
+        // SAFETY: `config` owns its descriptor for the lifetime of `self`, which bounds the
+        // borrow; serialport's TTYPort has no `AsFd` impl, only `AsRawFd`.
+        #[allow(unsafe_code)]
+        let config = unsafe { BorrowedFd::borrow_raw(self.config.as_raw_fd()) };
+        [config, self.file.as_fd()]
+    }
+
+    /// The line from descriptors another process handed over ([`SerialLine::descriptors`],
+    /// same order). The exclusive lock and TIOCEXCL are taken again (they are held already:
+    /// same open file description, same tty).
+    ///
+    /// # Errors
+    /// [`PortError::Configure`] when `config` is not a tty (or the lock is held by another
+    /// open of the device: then it is not the line this process was handed).
+    pub fn from_descriptors(
+        config: std::os::fd::OwnedFd,
+        file: std::os::fd::OwnedFd,
+    ) -> Result<Self, PortError> {
+        use std::os::fd::{FromRawFd, IntoRawFd};
+        if !rustix::termios::isatty(&config) || !rustix::termios::isatty(&file) {
+            return Err(PortError::Configure(serialport::Error::new(
+                serialport::ErrorKind::InvalidInput,
+                "the handed-over descriptor is not a serial device",
+            )));
+        }
+        // SAFETY: the descriptor is owned (received through SCM_RIGHTS as an OwnedFd) and its
+        // ownership moves into the TTYPort, which closes it once; serialport offers no safe
+        // constructor from an OwnedFd.
+        #[allow(unsafe_code)]
+        let mut config = unsafe { serialport::TTYPort::from_raw_fd(config.into_raw_fd()) };
+        config.set_exclusive(true).map_err(PortError::Configure)?;
+        Ok(SerialLine {
+            config,
+            file: File::from(file),
+        })
+    }
+
+    /// Leaves the descriptors open until the process exits (after handing them over): the
+    /// kernel then closes them without clearing TIOCEXCL, which the new owner relies on.
+    pub fn keep_until_exit(self) {
+        std::mem::forget(self);
+    }
+}

@@ -27,6 +27,9 @@ use crate::trace::{CheckConfig, CheckEvent, Checker, Dir};
 use crate::wire::{self, ResponseReceiver, RxEvent};
 pub use crate::wire::{FrameKind, MAX_FRAME_LEN};
 
+mod state;
+pub use state::{SchedulerState, StateError};
+
 /// Most servos one bus drives: the robot's ([`shm_types::SERVOS`]).
 pub const MAX_SERVOS: usize = shm_types::SERVOS;
 /// Input latencies one [`CycleReport`] holds (inputs arrive at most every few ms; a cycle
@@ -187,7 +190,7 @@ impl core::fmt::Display for ScheduleError {
 impl core::error::Error for ScheduleError {}
 
 /// The safety state of the bus (ARCHITECTURE.md section 11).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum SafetyState {
     /// No joint targets seen yet: the motors are kept off, feedback reads continue.
@@ -221,7 +224,7 @@ impl SafetyState {
 }
 
 /// The protocol the scheduler speaks (see [`ScheduleConfig::protocol`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum ProtocolStatus {
     /// The first cycle: reading every servo's protocol version.
@@ -312,7 +315,7 @@ pub struct TargetsIn<'a> {
 }
 
 /// Cumulative counters since the scheduler was created.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Counters {
     /// Cycles completed.
     pub cycles: u64,
@@ -384,7 +387,7 @@ pub struct CycleReport {
 }
 
 /// What the scheduler knows about one servo.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct ServoState {
     /// Bus ID.
     pub id: u8,
@@ -442,6 +445,7 @@ impl WireEvent {
             bytes: self.frame().to_vec(),
             cycle_start: self.cycle_start,
             restart: false,
+            handover: false,
         }
     }
 }

@@ -21,6 +21,7 @@
 //! bus. `tests/no_alloc.rs` counts allocations across thousands of cycles to hold this.
 
 use std::fs::File;
+use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::thread;
 
@@ -34,10 +35,11 @@ use shm_types::{BusStats, Instance, JointTargets, ProcessKind, ProcessState, Ser
 use crate::bus_loop::BusLoop;
 use crate::cli::BusArgs;
 use crate::handoff::{
-    trace_writer, CycleTelemetry, Outbox, ShmTargets, TraceTap, TRACE_RING_FRAMES,
+    trace_writer, CycleTelemetry, Outbox, ShmTargets, TraceStart, TraceTap, TRACE_RING_FRAMES,
 };
 use crate::port::{RealIo, SerialLine};
 use crate::schedule::{ScheduleConfig, Scheduler};
+use crate::swap::{self, SwapListener};
 
 /// What the bus runs with: the command line over the configuration.
 #[derive(Debug, Clone)]
@@ -95,26 +97,83 @@ pub struct RunSummary {
     pub stats: BusStats,
 }
 
+/// What the real-time thread hands back after it gave the bus to a new process: the
+/// connection to it and the line, which must stay open until this process exits
+/// ([`SerialLine::keep_until_exit`]).
+struct HandedOver {
+    stream: UnixStream,
+    line: SerialLine,
+}
+
 /// Runs the bus process until SIGINT/SIGTERM or `--duration`, then stops cleanly.
 ///
+/// Started by the supervisor for a swap (`HEXAPOD_SWAP_FROM`, [`crate::swap`]), it does not
+/// open the port: its real-time thread takes the port and the scheduler's state over from
+/// the running bus, and it reports ready from its first cycle on. A running bus listens for
+/// such a request; once it has handed over, it stays idle (heartbeats only) until stopped.
+///
 /// # Errors
-/// [`NodeError`] for a failure to set up (servo table, port, iceoryx2, trace file) or a
-/// failed thread.
+/// [`NodeError`] for a failure to set up (servo table, port, iceoryx2, trace file, the
+/// hand-over) or a failed thread.
 pub fn run(args: &BusArgs) -> Result<(), NodeError> {
     let mut p = Process::start_with(ProcessKind::Bus, &args.node, RealTime::OwnThread)?;
     let opts = BusOptions::resolve(p.config(), args);
     let sched = Scheduler::new(opts.schedule, &opts.joints)
         .map_err(|e| NodeError::setup("servo table", e))?;
-    let line = SerialLine::open(&opts.port, opts.schedule.baud)
-        .map_err(|e| NodeError::setup("serial port", e))?;
-    if opts.schedule.echo == rt_config::EchoMode::Rs485 {
-        line.enable_rs485()
-            .map_err(|e| NodeError::setup("serial port", e))?;
-    }
-    tracing::info!(port = %opts.port.display(), baud = opts.schedule.baud, echo = ?opts.schedule.echo,
-        response_timeout_us = opts.schedule.response_timeout_us, "serial port open");
+    let swap_from = hexapod_node::supervised::swap_from();
+    let line = match swap_from {
+        None => {
+            let line = SerialLine::open(&opts.port, opts.schedule.baud)
+                .map_err(|e| NodeError::setup("serial port", e))?;
+            if opts.schedule.echo == rt_config::EchoMode::Rs485 {
+                line.enable_rs485()
+                    .map_err(|e| NodeError::setup("serial port", e))?;
+            }
+            tracing::info!(port = %opts.port.display(), baud = opts.schedule.baud, echo = ?opts.schedule.echo,
+                response_timeout_us = opts.schedule.response_timeout_us, "serial port open");
+            Some(line)
+        }
+        Some(pid) => {
+            tracing::info!(from_pid = pid, port = %opts.port.display(),
+                "taking the serial port over from the running bus");
+            // Not ready before the first cycle on the handed-over port.
+            p.health.state = ProcessState::Starting;
+            None
+        }
+    };
+    let listener = match SwapListener::bind(p.instance()) {
+        Ok(l) => Some(l),
+        Err(e) => {
+            tracing::warn!(error = %e, "no hand-over socket: this bus cannot be swapped");
+            None
+        }
+    };
     let mut t0_us = clock::now_us();
+    let (took_tx, took_rx) = std::sync::mpsc::channel::<(UnixStream, u64)>();
     let (ring, writer) = match &opts.trace {
+        Some(path) if swap_from.is_some() => {
+            // The predecessor's writer is still draining: append only once it has flushed.
+            let (tx, rx) = rtrb::RingBuffer::new(TRACE_RING_FRAMES);
+            let (baud, stop, path) = (opts.schedule.baud, Stop::new(), path.clone());
+            let stop_w = stop.clone();
+            let h = thread::Builder::new()
+                .name("bus-trace".into())
+                .spawn(move || {
+                    let Ok((stream, t0_ns)) = took_rx.recv() else {
+                        return Ok(0);
+                    };
+                    swap::wait_trace_flushed(stream, TRACE_FLUSH_WAIT);
+                    let (file, t0_ns, appended) = open_trace(&path, baud, t0_ns)?;
+                    let start = if appended {
+                        TraceStart::Handover
+                    } else {
+                        TraceStart::New
+                    };
+                    trace_writer(file, baud, t0_ns, start, rx, &stop_w)
+                })
+                .map_err(|e| NodeError::setup("trace thread", e))?;
+            (Some(tx), Some((h, stop)))
+        }
         Some(path) => {
             let (tx, rx) = rtrb::RingBuffer::new(TRACE_RING_FRAMES);
             let (file, trace_t0_ns, appended) = open_trace(path, opts.schedule.baud, t0_us * 1000)
@@ -123,11 +182,16 @@ pub fn run(args: &BusArgs) -> Result<(), NodeError> {
             if appended {
                 tracing::info!(path = %path.display(), "appending to the trace of the bus before this one");
             }
+            let start = if appended {
+                TraceStart::Restart
+            } else {
+                TraceStart::New
+            };
             let (baud, stop) = (opts.schedule.baud, Stop::new());
             let stop_w = stop.clone();
             let h = thread::Builder::new()
                 .name("bus-trace".into())
-                .spawn(move || trace_writer(file, baud, trace_t0_ns, appended, rx, &stop_w))
+                .spawn(move || trace_writer(file, baud, trace_t0_ns, start, rx, &stop_w))
                 .map_err(|e| NodeError::setup("trace thread", e))?;
             (Some(tx), Some((h, stop)))
         }
@@ -140,18 +204,17 @@ pub fn run(args: &BusArgs) -> Result<(), NodeError> {
         rt: p.rt_settings(),
         stop: p.stop().clone(),
         end_ns: p.end_ns(),
-        io: RealIo {
-            line,
-            clock: MonotonicClock {
-                spin_us: opts.spin_us,
-            },
-        },
+        line,
+        spin_us: opts.spin_us,
         bus: BusLoop::new(sched, ring.is_some()),
         tap: TraceTap::new(ring, t0_us),
         outbox,
         port: opts.port.clone(),
         baud: opts.schedule.baud,
         rs485: opts.schedule.echo == rt_config::EchoMode::Rs485,
+        swap_from,
+        listener,
+        took_tx,
     };
     let rt = thread::Builder::new()
         .name("bus-rt".into())
@@ -199,8 +262,11 @@ pub fn run(args: &BusArgs) -> Result<(), NodeError> {
         }
     })?;
     // A --duration or a signal: the RT thread sees the same stop flag and end time.
-    p.stop().request();
-    let summary = rt
+    let handed_over_early = rt.is_finished();
+    if !handed_over_early {
+        p.stop().request();
+    }
+    let (summary, handed) = rt
         .join()
         .map_err(|_| NodeError::run("bus thread", "panicked"))??;
     publish(&mut telemetry, &mut p.health);
@@ -226,11 +292,32 @@ pub fn run(args: &BusArgs) -> Result<(), NodeError> {
         io_errors = summary.loop_counters.io_errors,
         trace_dropped = summary.trace_dropped,
         telemetry_dropped = summary.telemetry_dropped,
+        handed_over = handed.is_some(),
         "bus stopped"
     );
+    if let Some(h) = handed {
+        // The new bus appends to the trace once this one's is complete on disk.
+        if let Err(e) = swap::send_trace_flushed(h.stream) {
+            tracing::warn!(error = %e, "could not tell the new bus that the trace is flushed");
+        }
+        h.line.keep_until_exit();
+        tracing::info!("bus handed over; idle until stopped");
+        // Heartbeats go on until the supervisor retires this instance.
+        p.run_until_stopped(|_now, wait, _health| {
+            thread::sleep(wait);
+            Flow::Continue
+        })?;
+    }
     p.finish();
     Ok(())
 }
+
+/// How long a bus that took over waits for its predecessor's trace to be flushed before it
+/// appends anyway.
+const TRACE_FLUSH_WAIT: std::time::Duration = std::time::Duration::from_secs(5);
+/// How long the old bus waits for the new one to confirm it took over; without the
+/// confirmation the old bus goes on driving the line itself.
+const TAKEOVER_ACK_WAIT: std::time::Duration = std::time::Duration::from_millis(500);
 
 /// Opens the trace file: a new one, or, when `path` holds the trace of a bus that ran before
 /// this one on this machine since its boot (a header with `clock=monotonic` and a `t0_ns`
@@ -290,7 +377,9 @@ struct RtThread {
     rt: rt_config::RtSettings,
     stop: Stop,
     end_ns: Option<u64>,
-    io: RealIo,
+    /// The open port; none for a bus that takes it over (`swap_from`).
+    line: Option<SerialLine>,
+    spin_us: u64,
     bus: BusLoop,
     tap: TraceTap,
     outbox: Outbox,
@@ -298,6 +387,12 @@ struct RtThread {
     port: PathBuf,
     baud: u32,
     rs485: bool,
+    /// Take the port over from the bus with this PID.
+    swap_from: Option<u32>,
+    /// Requests of a new bus to take over from this one.
+    listener: Option<SwapListener>,
+    /// The hand-over connection and the trace's t0 (ns), to the trace writer.
+    took_tx: std::sync::mpsc::Sender<(UnixStream, u64)>,
 }
 
 /// While the link is up, every this many cycles the port path is checked for another device
@@ -309,10 +404,10 @@ const REOPEN_INTERVAL_US: u64 = 200_000;
 impl RtThread {
     /// Reopens the port (a failure is counted as an I/O error; the next attempt comes
     /// [`REOPEN_INTERVAL_US`] later).
-    fn reopen(&mut self) {
-        let opened = self.io.line.reopen(&self.port, self.baud).and_then(|()| {
+    fn reopen(&mut self, io: &mut RealIo) {
+        let opened = io.line.reopen(&self.port, self.baud).and_then(|()| {
             if self.rs485 {
-                self.io.line.enable_rs485()
+                io.line.enable_rs485()
             } else {
                 Ok(())
             }
@@ -323,30 +418,100 @@ impl RtThread {
         }
     }
 
-    fn run(mut self) -> Result<RunSummary, NodeError> {
+    /// Takes the port and the state over from the bus with `pid` (blocks until it hands
+    /// over at the end of its cycle), then confirms.
+    fn take_over(&mut self, pid: u32) -> Result<SerialLine, NodeError> {
+        let setup = |e: swap::SwapError| NodeError::setup("bus hand-over", e);
+        let s = swap::connect(&self.instance, pid).map_err(setup)?;
+        s.set_read_timeout(Some(std::time::Duration::from_secs(5)))
+            .map_err(|e| setup(e.into()))?;
+        let (msg, fds) = swap::receive_state(&s).map_err(setup)?;
+        let mut fds = fds.into_iter();
+        let (Some(config), Some(file)) = (fds.next(), fds.next()) else {
+            return Err(setup(swap::SwapError::Message(
+                "descriptors missing".into(),
+            )));
+        };
+        let line = SerialLine::from_descriptors(config, file)
+            .map_err(|e| NodeError::setup("handed-over serial port", e))?;
+        self.bus
+            .resume_from(&msg.state)
+            .map_err(|e| NodeError::setup("handed-over bus state", e))?;
+        if let Some(t0) = msg.trace_t0_ns {
+            self.tap.set_t0_us(t0 / 1000);
+        }
+        swap::confirm(&s).map_err(|e| setup(e.into()))?;
+        if self.tap.is_on() {
+            let _ = self.took_tx.send((s, self.tap.t0_us() * 1000));
+        }
+        Ok(line)
+    }
+
+    /// Hands the port and the state to the bus that asked on `s` (between cycles). Returns
+    /// whether it confirmed; without a confirmation this bus goes on.
+    fn hand_over(&mut self, s: &UnixStream, io: &RealIo) -> bool {
+        let Ok(state) = self.bus.swap_state() else {
+            return false;
+        };
+        let msg = swap::SwapMessage {
+            version: swap::VERSION,
+            trace_t0_ns: self.tap.is_on().then(|| self.tap.t0_us() * 1000),
+            state,
+        };
+        swap::send_state(s, &msg, &io.line.descriptors()).is_ok()
+            && swap::wait_confirmed(s, TAKEOVER_ACK_WAIT)
+    }
+
+    fn run(mut self) -> Result<(RunSummary, Option<HandedOver>), NodeError> {
         // iceoryx2 ports are not Send: this thread opens its own node for its input.
         let node = ipc::create_node::<Ipc>("bus-rt", &self.instance, SignalHandlingMode::Disabled)?;
         let service = ipc::open_publish_subscribe::<Ipc, JointTargets>(&node, &self.instance)?;
         let mut targets = ShmTargets::new(ipc::subscriber(&service)?);
         let report = rt_config::rt::apply(&self.rt);
         tracing::info!(%report, "real-time set-up of the bus thread");
+        // Everything is set up: only now take the line over, so it is idle for the
+        // hand-over alone.
+        let line = match (self.line.take(), self.swap_from) {
+            (Some(line), _) => line,
+            (None, Some(pid)) => self.take_over(pid)?,
+            (None, None) => return Err(NodeError::setup("serial port", "not open")),
+        };
+        let mut io = RealIo {
+            line,
+            clock: MonotonicClock {
+                spin_us: self.spin_us,
+            },
+        };
         let mut telemetry_dropped = 0u64;
         let end_us = self.end_ns.map(|e| e / 1000);
         let mut since_check = 0u32;
         let mut next_reopen_us = 0u64;
+        let mut handed = None;
         while !self.stop.requested() {
             let tap = &mut self.tap;
             self.bus
-                .run_cycle(&mut self.io, &mut targets, |ev| tap.push(ev))
+                .run_cycle(&mut io, &mut targets, |ev| tap.push(ev))
                 .map_err(|e| NodeError::run("bus scheduler", e))?;
             let now = clock::now_us();
             since_check += 1;
             let check = self.bus.link_down() || since_check >= REPLACED_CHECK_CYCLES;
             if check && now >= next_reopen_us {
                 since_check = 0;
-                if self.bus.link_down() || self.io.line.is_replaced(&self.port) {
+                if self.bus.link_down() || io.line.is_replaced(&self.port) {
                     next_reopen_us = now + REOPEN_INTERVAL_US;
-                    self.reopen();
+                    self.reopen(&mut io);
+                }
+            }
+            // A cycle boundary: hand over if a new bus asked (one atomic load otherwise).
+            let asked = self
+                .listener
+                .as_ref()
+                .filter(|l| l.requested())
+                .and_then(|l| l.take());
+            if let Some(s) = asked {
+                if self.hand_over(&s, &io) {
+                    handed = Some(s);
+                    break;
                 }
             }
             let c = self.bus.scheduler().counters();
@@ -373,12 +538,19 @@ impl RtThread {
                 break;
             }
         }
-        Ok(RunSummary {
+        let summary = RunSummary {
             counters: *self.bus.scheduler().counters(),
             loop_counters: *self.bus.counters(),
             trace_dropped: self.tap.dropped,
             telemetry_dropped,
             stats: self.bus.stats(),
-        })
+        };
+        // Wake the main thread: it sees this thread finished.
+        self.outbox.wake_consumer();
+        let handed = handed.map(|stream| HandedOver {
+            stream,
+            line: io.line,
+        });
+        Ok((summary, handed))
     }
 }

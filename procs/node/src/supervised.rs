@@ -5,6 +5,17 @@ use std::io;
 /// The supervisor's PID, in the environment of every process it starts.
 pub const ENV_SUPERVISOR_PID: &str = "HEXAPOD_SUPERVISOR_PID";
 
+/// The PID of the instance a process replaces, in the environment of a process the
+/// supervisor starts for a make-before-break swap (`hexapod swap NAME`): a process that can
+/// take over its predecessor's state finds it through this PID (the bus: its hand-over
+/// socket, `hexapod_bus::swap`). Unset for a first start or a restart.
+pub const ENV_SWAP_FROM: &str = "HEXAPOD_SWAP_FROM";
+
+/// The PID in [`ENV_SWAP_FROM`], if this process was started to replace another one.
+pub fn swap_from() -> Option<u32> {
+    std::env::var(ENV_SWAP_FROM).ok()?.trim().parse().ok()
+}
+
 /// Makes the kernel send SIGTERM to this process when its supervisor dies (Linux
 /// `PR_SET_PDEATHSIG`), so that no process of the set outlives a supervisor killed with
 /// SIGKILL; it then stops through its normal path. Returns `false` (and does nothing) when

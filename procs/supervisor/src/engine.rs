@@ -285,6 +285,10 @@ pub enum Action {
         args: Vec<String>,
         /// Whether to append the hexapod instance arguments.
         hexapod_args: bool,
+        /// For a swap candidate: the PID of the instance it replaces (the shell puts it in
+        /// the child's environment, `HEXAPOD_SWAP_FROM`, so a process can take over its
+        /// predecessor's state or resources).
+        replaces: Option<u32>,
     },
     /// Send a signal to a child the shell started and has not reaped yet.
     Signal {
@@ -920,9 +924,9 @@ impl Engine {
         let id = InstanceId(self.next_id);
         self.next_id += 1;
         let e = &mut self.entries[i];
-        let (program, args) = match (role, &e.swap) {
-            (Role::Candidate, Some(sw)) => (sw.program.clone(), sw.args.clone()),
-            _ => (e.spec.program.clone(), e.spec.args.clone()),
+        let (program, args, replaces) = match (role, &e.swap) {
+            (Role::Candidate, Some(sw)) => (sw.program.clone(), sw.args.clone(), sw.old_pid),
+            _ => (e.spec.program.clone(), e.spec.args.clone(), None),
         };
         let inst = Instance {
             id,
@@ -944,6 +948,7 @@ impl Engine {
             program,
             args,
             hexapod_args: e.spec.hexapod_args,
+            replaces,
         });
     }
 

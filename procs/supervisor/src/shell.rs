@@ -17,6 +17,8 @@
 //! (`HEXAPOD_INSTANCE`, read by `shm_types::ipc::instance_from_env`), its entry name in
 //! [`ENV_PROCESS`] and the supervisor's PID in [`ENV_SUPERVISOR_PID`], which
 //! [`hexapod_node::supervised::die_with_supervisor`] uses to end a child whose supervisor was killed.
+//! A swap candidate also gets [`ENV_SWAP_FROM`] (`HEXAPOD_SWAP_FROM`), the PID of the instance
+//! it replaces (the bus takes the serial port over from it, `hexapod_bus::swap`).
 //! Hexapod processes also get `--config FILE` when the supervisor runs with a file.
 
 use std::collections::HashMap;
@@ -44,6 +46,8 @@ use crate::telemetry::Telemetry;
 
 /// Environment variable with the supervisor's PID, set for every child.
 pub use hexapod_node::supervised::ENV_SUPERVISOR_PID;
+/// Environment variable with the PID of the instance a swap candidate replaces.
+pub use hexapod_node::supervised::ENV_SWAP_FROM;
 /// Environment variable with the child's entry name, set for every child.
 pub const ENV_PROCESS: &str = "HEXAPOD_PROCESS";
 /// Environment variable with the instance name, set for every child.
@@ -456,7 +460,8 @@ impl Supervisor {
                 program,
                 args,
                 hexapod_args,
-            } => match self.spawn(&name, &program, &args, hexapod_args) {
+                replaces,
+            } => match self.spawn(&name, &program, &args, hexapod_args, replaces) {
                 Ok(child) => {
                     let pid = child.id();
                     self.children.insert(pid, child);
@@ -479,6 +484,7 @@ impl Supervisor {
         program: &Program,
         args: &[String],
         hexapod_args: bool,
+        replaces: Option<u32>,
     ) -> io::Result<Child> {
         let path = match program {
             Program::OwnExecutable => self.own_exe.as_path(),
@@ -499,6 +505,10 @@ impl Supervisor {
             .env(ENV_SUPERVISOR_PID, std::process::id().to_string())
             .env(ENV_PROCESS, name)
             .env(ENV_INSTANCE, &self.opts.instance);
+        match replaces {
+            Some(pid) => cmd.env(ENV_SWAP_FROM, pid.to_string()),
+            None => cmd.env_remove(ENV_SWAP_FROM),
+        };
         for (k, v) in &self.opts.env {
             cmd.env(k, v);
         }

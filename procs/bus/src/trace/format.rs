@@ -43,6 +43,21 @@ pub const CYCLE_MARK: &str = "# cycle";
 /// go on on the same clock.
 pub const RESTART_MARK: &str = "# restart";
 
+/// The comment line a bus process writes before its first frame when it took over from a
+/// running bus (`hexapod swap bus`) and appends to its trace: what follows was sent by a bus
+/// that took over the scheduler's state, so readers and the checker keep their per-servo
+/// timing across it (unlike [`RESTART_MARK`]): the spacing rules are checked across the
+/// swap. Times go on on the same clock.
+pub const HANDOVER_MARK: &str = "# handover";
+
+/// Writes the hand-over mark line ([`HANDOVER_MARK`]).
+///
+/// # Errors
+/// The writer's error.
+pub fn write_handover_mark<W: Write>(w: &mut W) -> io::Result<()> {
+    writeln!(w, "{HANDOVER_MARK}")
+}
+
 /// Writes the restart mark line ([`RESTART_MARK`]).
 ///
 /// # Errors
@@ -150,6 +165,9 @@ pub struct Record {
     pub cycle_start: bool,
     /// A [`RESTART_MARK`] line precedes the frame: the first of a restarted bus process.
     pub restart: bool,
+    /// A [`HANDOVER_MARK`] line precedes the frame: the first of a bus process that took
+    /// over from a running one (the timing goes on across it).
+    pub handover: bool,
 }
 
 /// A parsed trace.
@@ -261,6 +279,7 @@ pub fn parse(text: &str) -> Result<Trace, TraceParseError> {
     let mut records = Vec::new();
     let mut cycle_start = false;
     let mut restart = false;
+    let mut handover = false;
     for (i, raw) in text.lines().enumerate() {
         let line = i + 1;
         let l = raw.trim();
@@ -281,6 +300,8 @@ pub fn parse(text: &str) -> Result<Trace, TraceParseError> {
                 cycle_start = true;
             } else if l == RESTART_MARK {
                 restart = true;
+            } else if l == HANDOVER_MARK {
+                handover = true;
             }
             continue;
         }
@@ -312,6 +333,7 @@ pub fn parse(text: &str) -> Result<Trace, TraceParseError> {
             bytes,
             cycle_start: core::mem::take(&mut cycle_start),
             restart: core::mem::take(&mut restart),
+            handover: core::mem::take(&mut handover),
         });
     }
     let Header { baud, clock, t0_ns } = header.ok_or(TraceParseError::MissingHeader)?;
@@ -369,6 +391,7 @@ mod tests {
                 bytes: vec![0xF8, 0x0A],
                 cycle_start: false,
                 restart: false,
+                handover: false,
             }]
         );
     }

@@ -28,7 +28,8 @@ mod fixtures;
 
 pub use checker::{bit_test, CheckConfig, CheckEvent, Checker, CycleSeen, Totals, Violation};
 pub use format::{
-    parse, read_header, write_cycle_mark, write_frame, write_header, write_restart_mark, ClockKind,
-    Dir, Record, Trace, TraceParseError, CYCLE_MARK, HEADER_PREFIX, RESTART_MARK,
+    parse, read_header, write_cycle_mark, write_frame, write_handover_mark, write_header,
+    write_restart_mark, ClockKind, Dir, Record, Trace, TraceParseError, CYCLE_MARK, HANDOVER_MARK,
+    HEADER_PREFIX, RESTART_MARK,
 };
 pub use summary::{check, DurationStats, MissingTargets, Summary};

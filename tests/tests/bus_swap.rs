@@ -1,0 +1,177 @@
+//! Hot swap of the bus process (issue 14, deliverables 3 and 4): the process set runs in
+//! simulation, the real remote client (`hexapod remote --script`) walks the robot over TCP,
+//! and `hexapod swap bus` replaces the bus process three times while it does. The new bus
+//! takes the open serial port (SCM_RIGHTS) and the scheduler's state from the old one at a
+//! cycle boundary, and appends to the trace after a `# handover` line.
+//!
+//! Asserted:
+//! - every swap succeeds, make before break: a new bus PID, the old process is gone, the
+//!   status lists exactly one bus;
+//! - the trace has three hand-over marks and passes `trace check` as one piece: the checker
+//!   keeps its per-servo timing across the marks, so the spacing rules hold across each
+//!   swap; every servo got a target in every cycle;
+//! - at each swap the line was idle for no longer than two frame slots (2 × 300 µs) beyond
+//!   the inter-frame gap the rules ask for after the last frame before it;
+//! - no joint target jumps: around each swap the largest change of any servo's target from
+//!   one write to the next is no larger than while walking without a swap.
+//!
+//! Printed: the idle time and the TX-to-TX gap at each swap, and the frame slots missed.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use hexapod_bus::rules::{frame_us, Rules};
+use hexapod_bus::trace::Dir;
+use hexapod_tests::{pid_alive, process, BusLog, System};
+
+const EXE: &str = env!("CARGO_BIN_EXE_hexapod-under-test");
+
+/// Time around a swap in which joint target changes are compared with the rest, µs.
+const SWAP_WINDOW_US: u64 = 400_000;
+
+#[test]
+fn the_bus_is_swapped_three_times_while_a_client_walks() {
+    let mut sys = System::start(EXE, "sys-busswap", &["--duration", "14"]);
+    let up = sys
+        .wait_all_ready(Duration::from_secs(30))
+        .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));
+    let bus = process(&up, "bus").unwrap();
+    let bus_start = Instant::now() - Duration::from_secs_f64(bus["uptime_s"].as_f64().unwrap());
+
+    let script = sys.dir.path().join("walk.script");
+    std::fs::write(
+        &script,
+        "# seconds  fields\n1.0 height=0.07\n9.0 vx=0.04 yaw_rate=0.2\n",
+    )
+    .unwrap();
+    let remote = Command::new(EXE)
+        .arg("remote")
+        .arg(format!("127.0.0.1:{}", sys.port))
+        .arg("--script")
+        .arg(&script)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start the remote");
+    let mut remote_guard = KillOnDrop(Some(remote.id()));
+
+    std::thread::sleep(Duration::from_secs(3));
+    let mut swaps_us = Vec::new();
+    for n in 1..=3 {
+        let before = hexapod_tests::status(&sys).expect("status");
+        let old = process(&before, "bus").unwrap()["pid"].as_u64().unwrap() as u32;
+        let t = bus_start.elapsed().as_micros() as u64;
+        let out = sys.command(&["swap", "bus", "--instance", &sys.instance]);
+        assert!(
+            out.status.success(),
+            "swap {n} failed: {}\n{}",
+            String::from_utf8_lossy(&out.stderr),
+            sys.log_text()
+        );
+        swaps_us.push((t, bus_start.elapsed().as_micros() as u64));
+        let after = hexapod_tests::status(&sys).expect("status");
+        let buses: Vec<_> = after["processes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|p| p["name"] == "bus")
+            .collect();
+        assert_eq!(buses.len(), 1, "swap {n}: {after}");
+        let new = buses[0]["pid"].as_u64().unwrap() as u32;
+        assert_ne!(new, old, "swap {n} kept the old process");
+        assert!(pid_alive(new), "swap {n}: the new bus is not running");
+        assert!(!pid_alive(old), "swap {n}: old bus {old} is still there");
+        std::thread::sleep(Duration::from_secs(2));
+    }
+
+    let out = remote.wait_with_output().expect("remote");
+    remote_guard.0 = None;
+    let report =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "remote: {report}");
+    let status = sys
+        .wait_exit(Duration::from_secs(40))
+        .unwrap_or_else(|| panic!("hexapod run did not stop:\n{}", sys.log_text()));
+    assert!(status.success(), "exit {status:?}:\n{}", sys.log_text());
+
+    let log = BusLog::read(&sys.trace).expect("trace");
+    let recs = &log.trace.records;
+    let marks: Vec<usize> = (0..recs.len()).filter(|&i| recs[i].handover).collect();
+    assert_eq!(marks.len(), 3, "three hand-over marks:\n{}", sys.log_text());
+    assert!(
+        recs.iter().all(|r| !r.restart),
+        "a bus was restarted instead of swapped:\n{}",
+        sys.log_text()
+    );
+    let summary = log.check();
+    assert!(summary.passed(), "trace check:\n{summary}");
+    assert!(summary.every_servo_every_cycle(), "{summary}");
+
+    // The line at each swap.
+    let baud = log.trace.baud;
+    let gap = u64::from(Rules::THESIS.inter_frame_gap_us);
+    let slot = frame_us(12, baud) + gap;
+    for (k, &i) in marks.iter().enumerate() {
+        let first = &recs[i];
+        assert_eq!(first.dir, Dir::Tx, "the new bus starts with a host frame");
+        let last = &recs[i - 1];
+        let last_end = last.t_us + frame_us(last.bytes.len(), baud);
+        let idle = first.t_us.saturating_sub(last_end);
+        let last_tx = recs[..i].iter().rev().find(|r| r.dir == Dir::Tx).unwrap();
+        let tx_gap = first.t_us - last_tx.t_us;
+        let missed = idle.saturating_sub(gap) / slot;
+        eprintln!(
+            "swap {}: line idle {idle} us after the last frame (rule: {gap} us), TX to TX \
+             {tx_gap} us, frame slots missed {missed}",
+            k + 1
+        );
+        assert!(
+            idle <= gap + 2 * slot,
+            "swap {}: the line was idle {idle} us (more than two {slot} us frame slots after \
+             the {gap} us gap)",
+            k + 1
+        );
+    }
+
+    // Joint targets around the swaps change no more than while walking without one.
+    let near_swap = |t: u64| {
+        swaps_us
+            .iter()
+            .any(|&(a, b)| t + SWAP_WINDOW_US >= a && t <= b + SWAP_WINDOW_US)
+    };
+    let (mut near, mut away) = (0u16, 0u16);
+    for servo in 1..=30u8 {
+        let writes: Vec<_> = log.targets_of(servo).collect();
+        for w in writes.windows(2) {
+            if w[0].t_us < 4_000_000 {
+                continue;
+            }
+            let d = w[1].counts.abs_diff(w[0].counts);
+            if near_swap(w[1].t_us) {
+                near = near.max(d);
+            } else {
+                away = away.max(d);
+            }
+        }
+    }
+    eprintln!(
+        "largest target change between two writes: {near} counts near the swaps, {away} elsewhere"
+    );
+    assert!(away > 0, "the robot did not walk");
+    assert!(
+        near <= away + away / 10,
+        "a swap made a joint target jump {near} counts in one cycle (walking: at most {away})"
+    );
+}
+
+/// Kills the client by PID when dropped before it was waited for.
+struct KillOnDrop(Option<u32>);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if let Some(pid) = self.0.filter(|&p| pid_alive(p)) {
+            hexapod_tests::signal(pid, "KILL");
+        }
+    }
+}

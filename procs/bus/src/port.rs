@@ -326,3 +326,43 @@ impl SerialLine {
         std::mem::forget(self);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::ffi::OsStrExt;
+
+    #[test]
+    fn a_handed_over_line_stays_exclusive_after_the_old_owner_lets_go() {
+        use rustix::pty::{grantpt, openpt, ptsname, unlockpt, OpenptFlags};
+        let master = openpt(OpenptFlags::RDWR | OpenptFlags::NOCTTY).unwrap();
+        grantpt(&master).unwrap();
+        unlockpt(&master).unwrap();
+        let name = ptsname(&master, Vec::new()).unwrap();
+        let path = Path::new(std::ffi::OsStr::from_bytes(name.as_bytes()));
+        let old = SerialLine::open(path, 1_000_000).unwrap();
+        // A duplicate in this process stands for SCM_RIGHTS: the same open file descriptions.
+        let [a, b] = old.descriptors();
+        let (a, b) = (
+            a.try_clone_to_owned().unwrap(),
+            b.try_clone_to_owned().unwrap(),
+        );
+        let mut new = SerialLine::from_descriptors(a, b).unwrap();
+        old.keep_until_exit();
+        assert!(matches!(
+            SerialLine::open(path, 1_000_000),
+            Err(PortError::InUse)
+        ));
+        new.write_frame(b"hello").unwrap();
+        let mut buf = [0u8; 5];
+        let mut got = 0;
+        while got < 5 {
+            got += rustix::io::read(&master, &mut buf[got..]).unwrap();
+        }
+        assert_eq!(&buf, b"hello");
+        // Not a tty: refused.
+        let f = tempfile::tempfile().unwrap();
+        let g = tempfile::tempfile().unwrap();
+        assert!(SerialLine::from_descriptors(f.into(), g.into()).is_err());
+    }
+}

@@ -28,7 +28,7 @@ use crate::wire::{self, ResponseReceiver, RxEvent};
 pub use crate::wire::{FrameKind, MAX_FRAME_LEN};
 
 mod state;
-pub use state::{SchedulerState, StateError};
+pub use state::{EchoState, SchedulerState, StateError};
 
 /// Most servos one bus drives: the robot's ([`shm_types::SERVOS`]).
 pub const MAX_SERVOS: usize = shm_types::SERVOS;

@@ -20,7 +20,7 @@ pub const MAX_FRAME_LEN: usize =
     protocol::REQUEST_MIN_LEN + MAX_SERVOS * (1 + Register::TargetPosition.size() as usize);
 
 /// What a frame does.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum FrameKind {
     /// Write the target position (register 4), counts.
     Target(u16),

@@ -85,3 +85,87 @@ impl BusLoop {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schedule::{ScheduleConfig, Scheduler, WireEvent};
+    use crate::virtual_time::{IdealServos, VirtualIo};
+    use shm_types::JointTargets;
+
+    /// Runs `cycles` cycles with targets that change every cycle (seq `first..`).
+    fn run(
+        lp: &mut BusLoop,
+        io: &mut VirtualIo<IdealServos>,
+        seqs: std::ops::Range<u64>,
+        ev: &mut Vec<WireEvent>,
+    ) {
+        for seq in seqs {
+            let mut t = JointTargets::default();
+            t.stamp.seq = seq;
+            for (k, a) in t.angles.iter_mut().flatten().enumerate() {
+                *a = 0.2 * ((seq as f64) * 0.05 + k as f64).sin();
+            }
+            let mut once = Some(t);
+            lp.run_cycle(io, &mut |_| once.take(), |e| ev.push(*e))
+                .unwrap();
+        }
+    }
+
+    /// A loop handed over between two cycles (state through JSON, as between processes)
+    /// puts exactly the frames on the wire, at exactly the times, that one loop running
+    /// through would; the trace checker is clean across the hand-over.
+    fn swapped_equals_uninterrupted(protocol: rt_config::BusProtocol) {
+        let mut cfg = rt_config::Config::default();
+        cfg.bus.protocol = protocol;
+        let joints: Vec<_> = cfg.robot.joints_in_bus_order().collect();
+        let sc = ScheduleConfig::from_config(&cfg.bus, &cfg.safety);
+        let ids: Vec<u8> = joints.iter().map(|j| j.servo_id).collect();
+        let line = || VirtualIo::new(IdealServos::new(&ids, sc.baud, true, 200), 1000);
+        let new_loop = || BusLoop::new(Scheduler::new(sc, &joints).unwrap(), true);
+
+        let (mut through, mut io_a) = (new_loop(), line());
+        let mut ev_a = Vec::new();
+        run(&mut through, &mut io_a, 1..40, &mut ev_a);
+
+        let (mut old, mut io_b) = (new_loop(), line());
+        let mut ev_b = Vec::new();
+        run(&mut old, &mut io_b, 1..17, &mut ev_b);
+        let json = serde_json::to_vec(&old.swap_state().unwrap()).unwrap();
+        let state: LoopState = serde_json::from_slice(&json).unwrap();
+        let mut new = new_loop();
+        new.resume_from(&state).unwrap();
+        run(&mut new, &mut io_b, 17..40, &mut ev_b);
+
+        assert_eq!(ev_a, ev_b, "{protocol:?}");
+        assert_eq!(through.scheduler().counters(), new.scheduler().counters());
+        let summary = crate::trace::check(&crate::schedule::trace_of(sc.baud, &ev_b), sc.rules);
+        assert!(summary.passed(), "{summary}");
+        assert!(summary.every_servo_every_cycle(), "{summary}");
+    }
+
+    #[test]
+    fn a_handed_over_loop_goes_on_as_if_uninterrupted_thesis() {
+        swapped_equals_uninterrupted(rt_config::BusProtocol::Thesis);
+    }
+
+    #[test]
+    fn a_handed_over_loop_goes_on_as_if_uninterrupted_sync() {
+        swapped_equals_uninterrupted(rt_config::BusProtocol::Auto);
+    }
+
+    #[test]
+    fn a_state_of_other_servos_is_refused() {
+        let cfg = rt_config::Config::default();
+        let joints: Vec<_> = cfg.robot.joints_in_bus_order().collect();
+        let sc = ScheduleConfig::from_config(&cfg.bus, &cfg.safety);
+        let mut a = BusLoop::new(Scheduler::new(sc, &joints).unwrap(), false);
+        let mut s = a.swap_state().unwrap();
+        s.scheduler.ids[3] = 200;
+        let mut b = BusLoop::new(Scheduler::new(sc, &joints).unwrap(), false);
+        assert_eq!(b.resume_from(&s), Err(StateError::OtherServos));
+        let mut b2 = BusLoop::new(Scheduler::new(sc, &joints[..29]).unwrap(), false);
+        let s = a.swap_state().unwrap();
+        assert_eq!(b2.resume_from(&s), Err(StateError::OtherServos));
+    }
+}

@@ -10,14 +10,17 @@
 //! µs, which both processes share.
 //!
 //! Echoes still on their way back when the old bus stops (the last frames of its cycle) are
-//! handed over as late echo ([`Scheduler`]'s expired-echo bytes): the new bus consumes them as
-//! echo, never as servo bytes, but does not count a collision if they differ. The online rule
-//! checker starts afresh (it never reports a violation for lack of history); `hexapod trace
-//! check` checks the spacing across the swap in the trace.
+//! handed over with their deadlines, so the new bus checks them as the old one would have
+//! (a mismatch is a collision and the write is retried), and the late echo still owed by
+//! expired ones too. The online rule checker starts afresh (it never reports a violation for
+//! lack of history); `hexapod trace check` checks the spacing across the swap in the trace.
 
 use serde::{Deserialize, Serialize};
 
-use super::{Counters, Phase, ProtocolStatus, SafetyState, Scheduler, ServoState, LATE_ECHO_BYTES};
+use super::{
+    Counters, FrameKind, Phase, Planned, ProtocolStatus, SafetyState, Scheduler, ServoState,
+    ECHO_DEPTH, LATE_ECHO_BYTES, MAX_FRAME_LEN,
+};
 
 /// The state a hot swap hands over. See the module documentation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -56,8 +59,23 @@ pub struct SchedulerState {
     pub prev_cycle_start_us: Option<u64>,
     /// A re-initialisation is pending.
     pub reinit: bool,
-    /// Echo bytes still owed (the last frames' echoes and older late echo), in wire order.
-    pub echo_owed: Vec<u8>,
+    /// Echoes outstanding, oldest first.
+    pub echoes: Vec<EchoState>,
+    /// Late echo still owed by expired echoes, in wire order.
+    pub late_echo: Vec<u8>,
+}
+
+/// An echo the old bus was still waiting for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EchoState {
+    /// The bytes still to come back.
+    pub owed: Vec<u8>,
+    /// A byte that came back differed.
+    pub mismatch: bool,
+    /// The echo must be complete by then, µs.
+    pub deadline_us: u64,
+    /// The frame: servo index, kind and attempt (for its retry).
+    pub frame: (u8, FrameKind, u8),
 }
 
 /// A [`SchedulerState`] the scheduler cannot take over.
@@ -98,10 +116,15 @@ impl Scheduler {
         }
         self.flush_check();
         let n = self.n;
-        let mut echo_owed = self.late_echo[..self.late_echo_len].to_vec();
-        for e in &self.echoes[..self.echo_count] {
-            echo_owed.extend_from_slice(&e.bytes[usize::from(e.got)..usize::from(e.len)]);
-        }
+        let echoes = self.echoes[..self.echo_count]
+            .iter()
+            .map(|e| EchoState {
+                owed: e.bytes[usize::from(e.got)..usize::from(e.len)].to_vec(),
+                mismatch: e.mismatch,
+                deadline_us: e.deadline,
+                frame: (e.frame.servo, e.frame.kind, e.frame.attempt),
+            })
+            .collect();
         Ok(SchedulerState {
             ids: self.servos[..n].iter().map(|s| s.state.id).collect(),
             servos: self.servos[..n].iter().map(|s| s.state).collect(),
@@ -120,7 +143,8 @@ impl Scheduler {
             cycle_index: self.cycle_index,
             prev_cycle_start_us: self.prev_cycle_start,
             reinit: self.reinit,
-            echo_owed,
+            echoes,
+            late_echo: self.late_echo[..self.late_echo_len].to_vec(),
         })
     }
 
@@ -144,7 +168,11 @@ impl Scheduler {
                 .zip(&self.servos[..n])
                 .all(|(&id, slot)| id == slot.state.id)
             && s.servos.iter().zip(&s.ids).all(|(st, &id)| st.id == id);
-        if !same {
+        let echoes_fit = s.echoes.len() <= ECHO_DEPTH
+            && s.echoes
+                .iter()
+                .all(|e| e.owed.len() <= MAX_FRAME_LEN && usize::from(e.frame.0) < n);
+        if !same || !echoes_fit {
             return Err(StateError::OtherServos);
         }
         for ((slot, st), &ready) in self.servos[..n]
@@ -169,11 +197,23 @@ impl Scheduler {
         self.cycle_index = s.cycle_index;
         self.prev_cycle_start = s.prev_cycle_start_us;
         self.reinit = s.reinit;
-        self.echo_count = 0;
+        for (dst, e) in self.echoes.iter_mut().zip(&s.echoes) {
+            dst.bytes[..e.owed.len()].copy_from_slice(&e.owed);
+            dst.len = e.owed.len() as u8;
+            dst.got = 0;
+            dst.mismatch = e.mismatch;
+            dst.deadline = e.deadline_us;
+            dst.frame = Planned {
+                servo: e.frame.0,
+                kind: e.frame.1,
+                attempt: e.frame.2,
+            };
+        }
+        self.echo_count = s.echoes.len();
         // The most recent owed bytes, if more than the buffer holds.
-        let owed = &s.echo_owed[s.echo_owed.len().saturating_sub(LATE_ECHO_BYTES)..];
-        self.late_echo[..owed.len()].copy_from_slice(owed);
-        self.late_echo_len = owed.len();
+        let late = &s.late_echo[s.late_echo.len().saturating_sub(LATE_ECHO_BYTES)..];
+        self.late_echo[..late.len()].copy_from_slice(late);
+        self.late_echo_len = late.len();
         Ok(())
     }
 }

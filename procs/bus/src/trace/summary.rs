@@ -308,6 +308,50 @@ mod tests {
     }
 
     #[test]
+    fn a_handover_mark_keeps_the_timing_so_the_spacing_is_checked_across_it() {
+        // Issue 14: a bus that took over (`hexapod swap bus`) appends after `# handover`;
+        // unlike a restart, the checker keeps its per-servo timing across the mark.
+        let trace = |gap_us: u64| {
+            let mut out = Vec::new();
+            write_header(&mut out, 1_000_000, None).unwrap();
+            let mut t = 0;
+            for k in 0..4 {
+                if k == 2 {
+                    crate::trace::write_handover_mark(&mut out).unwrap();
+                    t += gap_us;
+                }
+                write_cycle_mark(&mut out).unwrap();
+                for id in 1..=4u8 {
+                    write_frame(&mut out, t, Dir::Tx, &target(id, 24000)).unwrap();
+                    t += 300;
+                }
+                t += 5000;
+            }
+            let text = String::from_utf8(out).unwrap();
+            let parsed = parse(&text).unwrap();
+            assert_eq!(parsed.records.iter().filter(|r| r.handover).count(), 1);
+            check(&parsed, Rules::THESIS)
+        };
+        let s = trace(0);
+        assert!(s.passed(), "{s}");
+        assert_eq!(s.cycles, 3, "the cycle before the mark counts: {s}");
+        // The new bus's first write to servo 1 only 1 ms after the old one's (the rule: 5 ms
+        // after a target write) is caught across the mark, not across a restart mark.
+        let mut early = Vec::new();
+        write_header(&mut early, 1_000_000, None).unwrap();
+        write_cycle_mark(&mut early).unwrap();
+        write_frame(&mut early, 0, Dir::Tx, &target(1, 24000)).unwrap();
+        crate::trace::write_handover_mark(&mut early).unwrap();
+        write_cycle_mark(&mut early).unwrap();
+        write_frame(&mut early, 1000, Dir::Tx, &target(1, 24000)).unwrap();
+        let text = String::from_utf8(early).unwrap();
+        let s = check(&parse(&text).unwrap(), Rules::THESIS);
+        assert!(!s.passed(), "{s}");
+        let restarted = text.replace(crate::trace::HANDOVER_MARK, RESTART_MARK);
+        assert!(check(&parse(&restarted).unwrap(), Rules::THESIS).passed());
+    }
+
+    #[test]
     fn cycle_marks_keep_a_retried_write_to_the_first_servo_inside_its_cycle() {
         // Each cycle: writes to servos 1..=4, then a retry of servo 1's write (its echo was
         // damaged), marked as the bus marks them. Without marks the retry would start a cycle.

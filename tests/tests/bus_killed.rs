@@ -4,8 +4,14 @@
 //! and the whole file still passes `trace check` (the checker starts its per-servo timing
 //! afresh at the mark).
 //!
-//! Printed (not asserted, timing is for benches): how long the line was silent across the
-//! restart, and the largest target step of any servo across it.
+//! The new bus resumes without a jump (issue 13, deliver 3): it reads every servo's position
+//! before its first target write (the servos hold their last target meanwhile), then ramps
+//! each servo from there to the current target at no more than the resume rule
+//! (`hexapod_bus::schedule::RESUME_DEG_PER_S`), so no target step across the restart or in
+//! the second after it is larger than while walking; and its first target comes within 1 s
+//! of the old bus's last frame.
+//!
+//! Printed: how long the line was silent, when the first target came, the largest steps.
 
 use std::time::{Duration, Instant};
 
@@ -67,25 +73,73 @@ fn a_killed_bus_is_restarted_and_appends_to_the_trace() {
     );
     let r = &log.trace.records[at];
     let silent = r.t_us - before.last().unwrap().t_us;
-    // The largest step of a servo's target across the restart.
-    let mut step = 0u16;
+    // The new bus reads every servo's position before its first target write.
+    let first_write = log
+        .targets
+        .iter()
+        .find(|s| s.t_us >= r.t_us)
+        .expect("targets after the restart")
+        .t_us;
+    let read_first: std::collections::BTreeSet<u8> = log
+        .positions
+        .iter()
+        .filter(|p| p.t_us >= r.t_us && p.t_us < first_write)
+        .map(|p| p.servo)
+        .collect();
+    assert_eq!(
+        read_first.len(),
+        30,
+        "positions read before the first target: {read_first:?}"
+    );
+    let resume = first_write - before.last().unwrap().t_us;
+    // The ramp: at most one 10 ms step of the rule from the measured position (3.59 deg).
+    // Per servo: the first target after the restart against the position the new bus
+    // measured (where the servo is: the step it is told to make), the steps of its targets
+    // in the second after (the ramp), and, for information, against its last target before
+    // the crash (the difference is how far the servo had not yet followed it: the simulated
+    // servo lags a walking target).
+    let (mut first_step, mut ramp, mut across, mut walking) = (0u16, 0u16, 0u16, 0u16);
     for servo in 1..=30u8 {
-        let last_before = log
-            .targets_of(servo)
-            .filter(|s| s.t_us < r.t_us)
-            .last()
-            .map(|s| s.counts);
-        let first_after = log
-            .targets_of(servo)
-            .find(|s| s.t_us >= r.t_us)
-            .map(|s| s.counts);
-        if let (Some(a), Some(b)) = (last_before, first_after) {
-            step = step.max(a.abs_diff(b));
+        let measured = log
+            .positions
+            .iter()
+            .find(|p| p.servo == servo && p.t_us >= r.t_us)
+            .map(|p| p.counts)
+            .unwrap();
+        let w: Vec<_> = log.targets_of(servo).collect();
+        let k = w.iter().position(|s| s.t_us >= r.t_us).unwrap();
+        first_step = first_step.max(w[k].counts.abs_diff(measured));
+        if k > 0 {
+            across = across.max(w[k].counts.abs_diff(w[k - 1].counts));
+        }
+        for p in w.windows(2) {
+            let d = p[1].counts.abs_diff(p[0].counts);
+            if p[0].t_us >= r.t_us && p[1].t_us < r.t_us + 1_000_000 {
+                ramp = ramp.max(d);
+            } else if p[0].t_us > 2_000_000 && (p[1].t_us < r.t_us || p[0].t_us > r.t_us) {
+                walking = walking.max(d);
+            }
         }
     }
+    let deg = |c: u16| f64::from(c) * 360.0 / 48496.0;
     eprintln!(
-        "bus restart: line silent {silent} us; largest target step across it {step} counts \
-         ({:.2} deg)",
-        f64::from(step) * 360.0 / 48496.0
+        "bus restart: line silent {silent} us; first target {resume} us after the last frame \
+         (positions read first); largest step from the measured position to the first target \
+         {first_step} counts ({:.2} deg), between targets in the second after {ramp} ({:.2} \
+         deg), walking elsewhere {walking} ({:.2} deg); last target before to first \
+         after {across} ({:.2} deg)",
+        deg(first_step),
+        deg(ramp),
+        deg(walking),
+        deg(across)
     );
+    assert!(walking > 0, "the robot did not walk");
+    // As in the swap tests: within a tenth of the largest walking step (the demo's speed
+    // and turns vary over the run).
+    assert!(
+        first_step.max(ramp) <= walking + walking / 10,
+        "a target jumped {} counts at the restart (walking: at most {walking})",
+        first_step.max(ramp)
+    );
+    assert!(resume < 1_000_000, "the bus resumed after {resume} us");
 }

@@ -27,7 +27,9 @@ use crate::trace::{CheckConfig, CheckEvent, Checker, Dir};
 use crate::wire::{self, ResponseReceiver, RxEvent};
 pub use crate::wire::{FrameKind, MAX_FRAME_LEN};
 
+mod resume;
 mod state;
+pub use resume::{Resume, RESUME_DEG_PER_S};
 pub use state::{EchoState, SchedulerState, StateError};
 
 /// Most servos one bus drives: the robot's ([`shm_types::SERVOS`]).
@@ -572,6 +574,12 @@ pub struct Scheduler {
     /// The servos may have lost their state (a reopened port, a restarted simulator): the
     /// next cycle re-enables them as after motors-off.
     reinit: bool,
+    /// Start from measured positions ([`Scheduler::start_from_measured`]).
+    resume: Resume,
+    /// Ramp speed, counts per µs.
+    resume_counts_per_us: f64,
+    /// Per servo, while it ramps: the last value written and when.
+    ramp: [resume::RampSlot; MAX_SERVOS],
 }
 
 impl Scheduler {
@@ -670,6 +678,9 @@ impl Scheduler {
             tap_head: 0,
             tap_len: 0,
             reinit: false,
+            resume: Resume::Off,
+            resume_counts_per_us: 0.0,
+            ramp: [None; MAX_SERVOS],
         })
     }
 
@@ -804,7 +815,7 @@ impl Scheduler {
         }
         // The probe cycle writes no target: its sample is left for the next cycle, so the
         // safety states run as without it (targets a whole cycle before the motors go on).
-        let probing = self.protocol == ProtocolStatus::Probing;
+        let probing = self.protocol == ProtocolStatus::Probing || self.resume == Resume::Measure;
         let fresh = match targets {
             Some(t) if !probing => self.take_targets(now, t)?,
             _ => false,
@@ -925,6 +936,7 @@ impl Scheduler {
     fn build_plan(&mut self) {
         match self.protocol {
             ProtocolStatus::Probing => return self.build_probe_plan(),
+            _ if self.resume == Resume::Measure => return self.build_measure_plan(),
             ProtocolStatus::Sync => return self.build_sync_plan(),
             ProtocolStatus::Thesis | ProtocolStatus::Refused { .. } => {}
         }
@@ -1158,12 +1170,24 @@ impl Scheduler {
             self.targets_asked = Some(self.next);
             return Action::Targets;
         }
-        // Emit the frame; a target write carries the servo's latest target.
+        // Emit the frame; a target write carries the servo's latest target (while it ramps
+        // after a start from measured positions, the next step towards it).
         let mut f = f;
-        if let (FrameKind::Target(_), Some(c)) = (f.kind, slot.state.target_counts) {
-            f.kind = FrameKind::Target(c);
+        if let FrameKind::Target(_) = f.kind {
+            if let Some(c) = self.wire_target(usize::from(f.servo), now) {
+                f.kind = FrameKind::Target(c);
+            }
         }
         let n = self.n;
+        let mut wire = [None; MAX_SERVOS];
+        for (i, w) in wire[..n].iter_mut().enumerate() {
+            *w = if f.kind == FrameKind::SyncTargets {
+                self.wire_target(i, now)
+            } else {
+                self.servos[i].state.target_counts
+            };
+        }
+        let slot = &self.servos[usize::from(f.servo)];
         let (id, len, listed) = if f.kind.is_sync() {
             let servos = &self.servos[..n];
             let buf = &mut self.tx_buf;
@@ -1183,7 +1207,8 @@ impl Scheduler {
                     // Targets, or motor enable 1 of the servos that have a target.
                     let entries = servos
                         .iter()
-                        .filter_map(|s| s.state.target_counts.map(|c| (s.state.id, c)));
+                        .zip(&wire)
+                        .filter_map(|(s, w)| w.map(|c| (s.state.id, c)));
                     let listed = entries.clone().count();
                     (wire::emit_sync_write(f.kind, entries, buf), listed)
                 }
@@ -1310,6 +1335,8 @@ impl Scheduler {
         self.phase = Phase::Idle;
         if self.protocol == ProtocolStatus::Probing {
             self.decide_protocol();
+        } else if self.resume == Resume::Measure {
+            self.end_measure();
         }
         self.counters.cycles += 1;
         self.cycle_index += 1;

@@ -118,8 +118,11 @@ struct HandedOver {
 pub fn run(args: &BusArgs) -> Result<(), NodeError> {
     let mut p = Process::start_with(ProcessKind::Bus, &args.node, RealTime::OwnThread)?;
     let opts = BusOptions::resolve(p.config(), args);
-    let sched = Scheduler::new(opts.schedule, &opts.joints)
+    let mut sched = Scheduler::new(opts.schedule, &opts.joints)
         .map_err(|e| NodeError::setup("servo table", e))?;
+    // The servos may be powered and holding (a bus restarted after a crash): measure, then
+    // ramp from there, never jump (a bus that takes over gets the state instead).
+    sched.start_from_measured(crate::schedule::RESUME_DEG_PER_S);
     let swap_from = hexapod_node::supervised::swap_from();
     let line = match swap_from {
         None => {

@@ -63,6 +63,12 @@ pub struct SchedulerState {
     pub echoes: Vec<EchoState>,
     /// Late echo still owed by expired echoes, in wire order.
     pub late_echo: Vec<u8>,
+    /// The start from measured positions ([`Scheduler::start_from_measured`]).
+    pub resume: super::Resume,
+    /// Its ramp speed, counts per µs.
+    pub resume_counts_per_us: f64,
+    /// Per servo (bus order) while it ramps: the last value written and when, µs.
+    pub ramp: Vec<Option<(u16, u64)>>,
 }
 
 /// An echo the old bus was still waiting for.
@@ -145,6 +151,9 @@ impl Scheduler {
             reinit: self.reinit,
             echoes,
             late_echo: self.late_echo[..self.late_echo_len].to_vec(),
+            resume: self.resume,
+            resume_counts_per_us: self.resume_counts_per_us,
+            ramp: self.ramp[..n].to_vec(),
         })
     }
 
@@ -172,7 +181,7 @@ impl Scheduler {
             && s.echoes
                 .iter()
                 .all(|e| e.owed.len() <= MAX_FRAME_LEN && usize::from(e.frame.0) < n);
-        if !same || !echoes_fit {
+        if !same || !echoes_fit || s.ramp.len() != n {
             return Err(StateError::OtherServos);
         }
         for ((slot, st), &ready) in self.servos[..n]
@@ -210,6 +219,9 @@ impl Scheduler {
             };
         }
         self.echo_count = s.echoes.len();
+        self.resume = s.resume;
+        self.resume_counts_per_us = s.resume_counts_per_us;
+        self.ramp[..n].copy_from_slice(&s.ramp);
         // The most recent owed bytes, if more than the buffer holds.
         let late = &s.late_echo[s.late_echo.len().saturating_sub(LATE_ECHO_BYTES)..];
         self.late_echo[..late.len()].copy_from_slice(late);

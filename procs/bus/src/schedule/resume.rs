@@ -1,0 +1,203 @@
+//! Starting on servos that may be powered and holding a position (a bus restarted after a
+//! crash, or started on a robot that stands): measure first, then ramp.
+//!
+//! With [`Scheduler::start_from_measured`] the scheduler's first cycle (after the protocol
+//! probe, if any) only reads every servo's present position: no target and no motor-enable
+//! write, so the servos hold whatever they were doing (with a crashed bus: their last
+//! target, motors on). From the next cycle on, each servo that answered gets targets that
+//! start at its measured position and move towards the current target by at most
+//! `deg_per_s` × the time since its previous write (at most one 10 ms cycle's worth per
+//! write), until they reach it; from then on it follows the targets directly. A servo that
+//! did not answer gets its targets directly, as without the option.
+//!
+//! **The rule** ([`RESUME_DEG_PER_S`], 360°/s: 3.6° per 10 ms period): half the largest step
+//! the gait planner makes in one 10 ms period while walking (7.2°, issue 13; the planner's
+//! steps come from the stance feet's speed limit and the swing's lift), so a resumed servo
+//! never moves faster than it does while walking; 90° are made up in 0.25 s.
+
+use serde::{Deserialize, Serialize};
+
+use super::{FrameKind, Scheduler};
+
+/// How fast a resumed servo's targets move from its measured position to the current
+/// target, servo degrees per second. See the module documentation.
+pub const RESUME_DEG_PER_S: f64 = 360.0;
+/// A ramp step covers at most this much time, µs (one cycle of a thesis bus).
+const RAMP_STEP_MAX_US: u64 = 10_000;
+/// Servo counts per degree.
+const COUNTS_PER_DEG: f64 = servo_fw::registers::COUNTS_PER_TURN as f64 / 360.0;
+
+/// Where the start from measured positions is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Resume {
+    /// Targets go to the wire as they come.
+    #[default]
+    Off,
+    /// The next cycle (after the protocol probe) reads every servo's position.
+    Measure,
+    /// Servos ramp from their measured positions.
+    Ramp,
+}
+
+/// One servo's ramp: the last value written (or measured), counts, and when, µs.
+pub(super) type RampSlot = Option<(u16, u64)>;
+
+impl Scheduler {
+    /// Starts from the servos' measured positions (see the module documentation), ramping at
+    /// `deg_per_s` ([`RESUME_DEG_PER_S`] is the rule). Call before the first cycle.
+    pub fn start_from_measured(&mut self, deg_per_s: f64) {
+        if self.cycle_index == 0 && deg_per_s.is_finite() && deg_per_s > 0.0 {
+            self.resume = Resume::Measure;
+            self.resume_counts_per_us = deg_per_s * COUNTS_PER_DEG / 1e6;
+        }
+    }
+
+    /// Where the start from measured positions is.
+    pub fn resume_state(&self) -> Resume {
+        self.resume
+    }
+
+    /// Servos still ramping towards their targets.
+    pub fn ramping(&self) -> usize {
+        self.ramp[..self.n].iter().filter(|r| r.is_some()).count()
+    }
+
+    /// The measuring cycle: a read of every servo's present position (one sync read on the
+    /// sync protocol).
+    pub(super) fn build_measure_plan(&mut self) {
+        self.plan_len = 0;
+        self.next = 0;
+        if self.protocol == super::ProtocolStatus::Sync {
+            self.push_plan(0, FrameKind::SyncReadPosition, 0);
+        } else {
+            for p in 0..self.n {
+                self.push_plan(p, FrameKind::ReadPosition, 0);
+            }
+        }
+    }
+
+    /// End of the measuring cycle: every servo that answered in it ramps from there.
+    pub(super) fn end_measure(&mut self) {
+        let since = self.cycle_begin_us;
+        for (r, s) in self.ramp[..self.n].iter_mut().zip(&self.servos[..self.n]) {
+            *r = match s.state.position_counts {
+                Some(p) if s.state.position_at_us >= since => Some((p, s.state.position_at_us)),
+                _ => None,
+            };
+        }
+        self.resume = Resume::Ramp;
+    }
+
+    /// The target to write to servo `i` at `now`: its target, or while it ramps the next
+    /// step towards it.
+    pub(super) fn wire_target(&mut self, i: usize, now: u64) -> Option<u16> {
+        let target = self.servos[i].state.target_counts?;
+        let Some((from, at)) = self.ramp[i] else {
+            return Some(target);
+        };
+        let dt = now.saturating_sub(at).min(RAMP_STEP_MAX_US);
+        let max = (self.resume_counts_per_us * dt as f64).max(1.0) as i32;
+        let d = (i32::from(target) - i32::from(from)).clamp(-max, max);
+        let c = (i32::from(from) + d) as u16;
+        self.ramp[i] = (c != target).then_some((c, now));
+        Some(c)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus_loop::BusLoop;
+    use crate::schedule::{ScheduleConfig, WireEvent};
+    use crate::virtual_time::{IdealServos, VirtualIo};
+    use servo_fw::protocol::{Operation, Request, SyncWrite};
+    use servo_fw::registers::Register;
+    use shm_types::JointTargets;
+
+    /// (time, servo ID, counts) of every target write.
+    fn target_writes(ev: &[WireEvent]) -> Vec<(u64, u8, u16)> {
+        let mut out = Vec::new();
+        for e in ev.iter().filter(|e| e.tx) {
+            if let Ok(r) = Request::parse_bytes(e.frame()) {
+                if let Operation::Write(p) = r.op {
+                    if r.register == Register::TargetPosition as u8 {
+                        let b = p.as_slice();
+                        out.push((e.t_us, r.id, u16::from_le_bytes([b[0], b[1]])));
+                    }
+                }
+            } else if let Ok(w) = SyncWrite::parse_bytes(e.frame()) {
+                if w.register() == Register::TargetPosition {
+                    for (id, d) in w.entries() {
+                        out.push((e.t_us, id, u16::from_le_bytes([d[0], d[1]])));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn resumed(protocol: rt_config::BusProtocol) {
+        let mut cfg = rt_config::Config::default();
+        cfg.bus.protocol = protocol;
+        let joints: Vec<_> = cfg.robot.joints_in_bus_order().collect();
+        let sc = ScheduleConfig::from_config(&cfg.bus, &cfg.safety);
+        let ids: Vec<u8> = joints.iter().map(|j| j.servo_id).collect();
+        // The servos hold 24248 counts (the ideal servos' start); the targets are 0.4 rad
+        // from the joints' zero, tens of degrees away for most.
+        let mut io = VirtualIo::new(IdealServos::new(&ids, sc.baud, true, 200), 1000);
+        let mut sched = Scheduler::new(sc, &joints).unwrap();
+        sched.start_from_measured(RESUME_DEG_PER_S);
+        let mut lp = BusLoop::new(sched, true);
+        let mut ev = Vec::new();
+        for seq in 1..200u64 {
+            let mut t = JointTargets::default();
+            t.stamp.seq = seq;
+            for a in t.angles.iter_mut().flatten() {
+                *a = 0.4;
+            }
+            let mut once = Some(t);
+            lp.run_cycle(&mut io, &mut |_| once.take(), |e| ev.push(*e))
+                .unwrap();
+        }
+        let writes = target_writes(&ev);
+        let first_write = writes.first().unwrap().0;
+        // Every servo's position was read before the first target write.
+        let reads_before = ev.iter().filter(|e| !e.tx && e.t_us < first_write).count();
+        assert!(
+            reads_before >= ids.len(),
+            "{protocol:?}: {reads_before} answers"
+        );
+        let max_step =
+            (RESUME_DEG_PER_S * COUNTS_PER_DEG * RAMP_STEP_MAX_US as f64 / 1e6).ceil() as u16;
+        for (k, j) in joints.iter().enumerate() {
+            let id = j.servo_id;
+            let target = j.theta_to_counts(0.4).counts;
+            let mine: Vec<u16> = writes.iter().filter(|w| w.1 == id).map(|w| w.2).collect();
+            let mut prev = 24248u16;
+            for &c in &mine {
+                assert!(
+                    c.abs_diff(prev) <= max_step,
+                    "{protocol:?} servo {id}: {prev} -> {c} (at most {max_step})"
+                );
+                prev = c;
+            }
+            assert_eq!(
+                *mine.last().unwrap(),
+                target,
+                "servo {k} reached its target"
+            );
+        }
+        assert_eq!(lp.scheduler().ramping(), 0);
+        assert_eq!(lp.scheduler().resume_state(), Resume::Ramp);
+    }
+
+    #[test]
+    fn a_resumed_bus_reads_first_then_ramps_no_faster_than_the_rule_thesis() {
+        resumed(rt_config::BusProtocol::Thesis);
+    }
+
+    #[test]
+    fn a_resumed_bus_reads_first_then_ramps_no_faster_than_the_rule_sync() {
+        resumed(rt_config::BusProtocol::Auto);
+    }
+}

@@ -22,6 +22,8 @@
 //! - [`shell`]: the bus process (on `hexapod-node`): the real-time thread that owns the port and
 //!   runs the loop, the main thread that publishes feedback, statistics and heartbeats over
 //!   iceoryx2, and the trace writer.
+//! - [`swap`]: `hexapod swap bus`, the hand-over of the open serial port and the loop's state
+//!   to a new bus process at a cycle boundary (make before break).
 //! - [`cli`]: `hexapod proc bus` and `hexapod trace check`.
 //!
 //! All framing comes from `servo_fw::protocol`, the codec the firmware runs.
@@ -141,7 +143,20 @@
 //! With a trace, `TX` lines are the host's frames as sent and `RX` lines the servos'
 //! responses as received (echoes are checked, not recorded, late ones included); see
 //! [`trace`]. A bus restarted during a run appends to the run's trace after a
-//! [`trace::RESTART_MARK`] line, on the same clock origin.
+//! [`trace::RESTART_MARK`] line, on the same clock origin; a bus that took over from a running
+//! one (`hexapod swap bus`) after a [`trace::HANDOVER_MARK`] line, across which the checker
+//! keeps its per-servo timing (the spacing rules are checked across the swap).
+//!
+//! # Start-up and hot swap
+//!
+//! The bus process starts from the measured positions
+//! ([`schedule::Scheduler::start_from_measured`]): its first cycle (after the protocol probe)
+//! only reads every servo's position, so servos left holding by a crashed bus keep holding;
+//! then each servo's targets ramp from where it is to the current target at no more than
+//! [`schedule::RESUME_DEG_PER_S`] (360°/s: 3.6° per 10 ms, half the gait planner's largest
+//! step per period while walking), never a jump. A bus started for a swap instead takes the
+//! port and the whole state over from the running one ([`swap`]): its first frame keeps the
+//! inter-frame gap and every servo's spacing after the old one's last frames.
 //!
 //! # Link down
 //!

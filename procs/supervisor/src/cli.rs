@@ -117,7 +117,9 @@ pub struct StatusArgs {
 /// `hexapod swap NAME`: make-before-break replacement of one process.
 #[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct SwapArgs {
-    /// The launch entry to replace, e.g. `teleop`.
+    /// The launch entry to replace, e.g. `teleop` or `bus` (the new bus takes the open serial
+    /// port and the scheduler's state over from the old one; the new process learns the old
+    /// one's PID in `HEXAPOD_SWAP_FROM`).
     pub name: String,
     /// Executable of the new instance (default: the entry's current one, as found on disk
     /// now, so a rebuilt binary is picked up).

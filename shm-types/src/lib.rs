@@ -111,7 +111,7 @@ pub use codes::{
 pub use messages::{
     clamp, BusStats, FootTargets, Heartbeat, JointTargets, LogLine, Message, Motion, Pose2,
     Sequencer, ServoFeedback, Stamp, TeleopCommand, Twist2, INPUTS_PER_STATS, JOINTS_PER_LEG, LEGS,
-    LOG_TARGET_BYTES, LOG_TEXT_BYTES, NOT_AVAILABLE_US, SERVOS,
+    LOG_TARGET_BYTES, LOG_TEXT_BYTES, NOT_AVAILABLE_US, NO_COUNTS, SERVOS,
 };
 pub use names::{
     event_service_name, service_name, suffix, Instance, InstanceNameError, ServiceNameBuf, Topic,

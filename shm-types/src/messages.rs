@@ -345,7 +345,7 @@ impl JointTargets {
 /// What the bus last heard from each servo, bus -> anyone. Servo index `leg * 5 + joint`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("ServoFeedback.v1")]
+#[type_name("ServoFeedback.v2")]
 pub struct ServoFeedback {
     /// Sequence number and clock stamps; `input_time_ns` of the joint targets in use.
     pub stamp: Stamp,
@@ -363,7 +363,15 @@ pub struct ServoFeedback {
     pub error: [u8; SERVOS],
     /// Whether the servo answers, a [`LinkState`] code. `[code]`
     pub link: [u8; SERVOS],
+    /// Target position last written to the servo, as `position`; [`NO_COUNTS`] before the
+    /// first. A position read after it, against it, is the servo's tracking error. `[counts]`
+    pub target: [u16; SERVOS],
+    /// Zero.
+    pub reserved: [u8; 4],
 }
+
+/// A [`ServoFeedback::target`] not written yet.
+pub const NO_COUNTS: u16 = u16::MAX;
 
 impl Default for ServoFeedback {
     /// Nothing heard yet: no readings, links unknown.
@@ -376,6 +384,8 @@ impl Default for ServoFeedback {
             position: [0; SERVOS],
             error: [ServoErrorCode::None.code(); SERVOS],
             link: [LinkState::Unknown.code(); SERVOS],
+            target: [NO_COUNTS; SERVOS],
+            reserved: [0; 4],
         }
     }
 }
@@ -675,7 +685,7 @@ impl_message! {
     TeleopCommand => TeleopCommand, "TeleopCommand.v1";
     FootTargets => FootTargets, "FootTargets.v1";
     JointTargets => JointTargets, "JointTargets.v1";
-    ServoFeedback => ServoFeedback, "ServoFeedback.v1";
+    ServoFeedback => ServoFeedback, "ServoFeedback.v2";
     BusStats => BusStats, "BusStats.v2";
     Heartbeat => Heartbeat, "Heartbeat.v1";
     LogLine => Log, "LogLine.v1";
@@ -709,7 +719,7 @@ assert_layout! {
     TeleopCommand: size 96, align 8, last reserved;
     FootTargets: size 368, align 8, last reserved;
     JointTargets: size 280, align 8, last reserved;
-    ServoFeedback: size 504, align 8, last link;
+    ServoFeedback: size 568, align 8, last reserved;
     BusStats: size 192, align 8, last reserved;
     Heartbeat: size 40, align 8, last reserved;
     LogLine: size 256, align 8, last text;
@@ -746,6 +756,7 @@ mod tests {
         assert_eq!(offset_of!(ServoFeedback, position_age_us), 144);
         assert_eq!(offset_of!(ServoFeedback, position), 384);
         assert_eq!(offset_of!(ServoFeedback, error), 444);
+        assert_eq!(offset_of!(ServoFeedback, target), 504);
         assert_eq!(offset_of!(BusStats, input_time_ns), 120);
         assert_eq!(offset_of!(BusStats, cycle_time_last_us), 152);
         assert_eq!(offset_of!(BusStats, input_to_wire_us), 168);

@@ -71,6 +71,16 @@ fn demo_walk_is_traced_followed_and_survives_an_ik_kill() {
         .iter()
         .flat_map(|l| l.as_array().unwrap())
         .all(|a| a.as_f64().is_some_and(|d| d.abs() <= 180.0)));
+    // And how well the servos follow: readings of the last cycles against their targets.
+    let tracking = &joints["tracking"];
+    assert!(
+        tracking["readings"].as_u64().is_some_and(|n| n > 0)
+            && tracking["max_deg"]
+                .as_f64()
+                .is_some_and(|d| (0.0..=360.0).contains(&d))
+            && tracking["p50_deg"].as_f64() <= tracking["max_deg"].as_f64(),
+        "status tracking: {tracking}"
+    );
     let ik_pid = process(&up, "ik").unwrap()["pid"].as_u64().unwrap() as u32;
     assert!(pid_alive(ik_pid));
     assert!(hexapod_tests::signal(ik_pid, "KILL"));

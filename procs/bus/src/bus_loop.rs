@@ -336,6 +336,9 @@ impl BusLoop {
                 f.current[i] = a;
                 f.current_age_us[i] = age(st.current_at_us);
             }
+            if let Some(t) = st.target_counts {
+                f.target[i] = t;
+            }
             f.error[i] = st.error;
             f.link[i] = if st.consecutive_timeouts > 0 {
                 LinkState::Timeout

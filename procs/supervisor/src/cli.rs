@@ -528,6 +528,14 @@ pub fn status_table(s: &StatusReport) -> String {
                 .collect();
             let _ = writeln!(out, "  leg {}: {}", leg + 1, cells.join(" "));
         }
+        if let Some(t) = &j.tracking {
+            let _ = writeln!(
+                out,
+                "tracking (position read against the target written, last {:.0} s, {} readings): \
+                 p50 {:.2}° p90 {:.2}° max {:.2}° (leg {} joint {})",
+                t.window_s, t.readings, t.p50_deg, t.p90_deg, t.max_deg, t.worst.0, t.worst.1
+            );
+        }
     }
     out
 }
@@ -809,6 +817,14 @@ mod tests {
                     .collect(),
                 read: 25,
                 oldest_ms: Some(6.0),
+                tracking: Some(crate::control::TrackingReport {
+                    readings: 600,
+                    window_s: 2.0,
+                    p50_deg: 0.4,
+                    p90_deg: 1.2,
+                    max_deg: 3.5,
+                    worst: (2, 3),
+                }),
             }),
         }
     }
@@ -841,6 +857,10 @@ mod tests {
         assert!(t.contains("motion: tripod"));
         assert!(
             t.contains("joints (measured, °; 25 of 30 read, oldest 6 ms):"),
+            "{t}"
+        );
+        assert!(
+            t.contains("p50 0.40° p90 1.20° max 3.50° (leg 2 joint 3)"),
             "{t}"
         );
         assert!(

@@ -120,6 +120,28 @@ pub struct JointsReport {
     /// Age of the oldest reading among them, ms (with sync reads every reading is at most a
     /// cycle old; with the thesis protocol's two reads a cycle, about 150 ms).
     pub oldest_ms: Option<f64>,
+    /// How well the servos follow their targets over the last seconds.
+    #[serde(default)]
+    pub tracking: Option<TrackingReport>,
+}
+
+/// Tracking error: every position read in the window against the target last written to the
+/// same servo, in servo degrees, while the bus was running. A servo that keeps up trails
+/// its target by about its speed times one write interval (a few degrees while walking).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackingReport {
+    /// Readings in the window.
+    pub readings: usize,
+    /// Window, s.
+    pub window_s: f64,
+    /// Median of |position − target|, degrees.
+    pub p50_deg: f64,
+    /// 90th percentile, degrees.
+    pub p90_deg: f64,
+    /// Largest, degrees.
+    pub max_deg: f64,
+    /// Where the largest was: leg 1..6, joint 1..5.
+    pub worst: (usize, usize),
 }
 
 /// One row of the process table.

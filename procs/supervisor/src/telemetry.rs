@@ -21,10 +21,10 @@ use iceoryx2::prelude::{Node, SignalHandlingMode};
 use shm_types::ipc::{self, Ipc};
 use shm_types::{
     BusStats, FootTargets, Heartbeat, Instance, JointTargets, Message, ProcessKind, ServoFeedback,
-    TeleopCommand, JOINTS_PER_LEG, LEGS, NOT_AVAILABLE_US,
+    TeleopCommand, JOINTS_PER_LEG, LEGS, NOT_AVAILABLE_US, NO_COUNTS,
 };
 
-use crate::control::{BusReport, JointsReport, MotionReport};
+use crate::control::{BusReport, JointsReport, MotionReport, TrackingReport};
 use crate::engine::{Beat, BeatState};
 
 /// The shell's view of shared memory.
@@ -134,6 +134,69 @@ impl SeqRate {
     }
 }
 
+/// Servo degrees per position count (48496 counts a turn, register 3).
+const DEG_PER_COUNT: f64 = 360.0 / 48_496.0;
+/// Most readings kept in the tracking window (30 servos at 200 Hz for 2 s is 12 000; the
+/// supervisor sees only the feedback samples it polls, far fewer).
+const TRACKING_MAX: usize = 16_384;
+
+/// The tracking-error window: each position read once, against the target last written to
+/// the same servo before it (see [`TrackingReport`]).
+#[derive(Debug, Default)]
+struct Tracking {
+    last_seq: u64,
+    /// (when seen, servo index, |error| degrees), oldest first.
+    errors: VecDeque<(Instant, usize, f64)>,
+}
+
+impl Tracking {
+    /// Takes the readings of `f` made in the bus's last cycle (`cycle_us` long): older ones
+    /// were taken against an older target, or already counted.
+    fn record(&mut self, now: Instant, f: &ServoFeedback, running: bool, cycle_us: u32) {
+        while self
+            .errors
+            .front()
+            .is_some_and(|&(t, _, _)| now.saturating_duration_since(t) > WINDOW)
+        {
+            self.errors.pop_front();
+        }
+        if f.stamp.seq == self.last_seq || !running || cycle_us == 0 {
+            return;
+        }
+        self.last_seq = f.stamp.seq;
+        for i in 0..f.position.len() {
+            if f.position_age_us[i] >= cycle_us || f.target[i] == NO_COUNTS {
+                continue;
+            }
+            let e = f64::from(f.position[i].abs_diff(f.target[i])) * DEG_PER_COUNT;
+            if self.errors.len() == TRACKING_MAX {
+                self.errors.pop_front();
+            }
+            self.errors.push_back((now, i, e));
+        }
+    }
+
+    fn report(&self) -> Option<TrackingReport> {
+        let &(_, worst_i, max_deg) = self.errors.iter().max_by(|a, b| a.2.total_cmp(&b.2))?;
+        let mut v: Vec<f64> = self.errors.iter().map(|&(_, _, e)| e).collect();
+        v.sort_unstable_by(f64::total_cmp);
+        #[allow(
+            clippy::cast_possible_truncation,
+            clippy::cast_sign_loss,
+            clippy::cast_precision_loss
+        )]
+        let at = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+        Some(TrackingReport {
+            readings: v.len(),
+            window_s: WINDOW.as_secs_f64(),
+            p50_deg: at(0.5),
+            p90_deg: at(0.9),
+            max_deg,
+            worst: (worst_i / JOINTS_PER_LEG + 1, worst_i % JOINTS_PER_LEG + 1),
+        })
+    }
+}
+
 /// Percentile `q` (0..=1) of `values` (nearest rank); `None` when empty.
 pub fn percentile(values: &mut [u32], q: f64) -> Option<u32> {
     if values.is_empty() {
@@ -209,6 +272,7 @@ pub struct IceoryxTelemetry {
     last_feet: Option<FootTargets>,
     last_feet_at: Option<Instant>,
     last_feedback: Option<ServoFeedback>,
+    tracking: Tracking,
     joint_config: Option<[[rt_config::JointConfig; JOINTS_PER_LEG]; LEGS]>,
     receive_errors: u64,
     unknown_states: u64,
@@ -263,6 +327,7 @@ impl IceoryxTelemetry {
             latency_us: VecDeque::new(),
             last_feet: None,
             last_feedback: None,
+            tracking: Tracking::default(),
             joint_config: None,
             last_feet_at: None,
             receive_errors: 0,
@@ -343,6 +408,11 @@ impl Telemetry for IceoryxTelemetry {
         }
         self.joints.poll();
         if let Some(f) = self.feedback.poll() {
+            let running = self
+                .last_bus
+                .is_some_and(|s| s.state() == Ok(shm_types::BusState::Running));
+            let cycle_us = self.last_bus.map_or(0, |s| s.cycle_time_last_us);
+            self.tracking.record(now, &f, running, cycle_us);
             self.last_feedback = Some(f);
         }
         // Forget processes not heard of for a long time (their PIDs may be reused).
@@ -458,6 +528,7 @@ impl Telemetry for IceoryxTelemetry {
             angles_deg,
             read,
             oldest_ms: (read > 0).then(|| f64::from(oldest_us) * 1e-3),
+            tracking: self.tracking.report(),
         })
     }
 
@@ -483,6 +554,36 @@ impl Telemetry for IceoryxTelemetry {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tracking_counts_each_fresh_reading_once_against_its_target() {
+        let mut t = Tracking::default();
+        let now = Instant::now();
+        let mut f = ServoFeedback::default();
+        f.stamp.seq = 1;
+        // Servo 0 read 1 ms ago, 100 counts off; servo 7 read 2 ms ago, 1000 off; servo 3
+        // read long ago (an older target's reading); the others never read.
+        for (i, age, pos) in [(0, 1_000, 20_100), (7, 2_000, 21_000), (3, 50_000, 30_000)] {
+            f.position[i] = pos;
+            f.position_age_us[i] = age;
+            f.target[i] = 20_000;
+        }
+        t.record(now, &f, true, 6_000);
+        t.record(now, &f, true, 6_000); // the same sample again
+        let r = t.report().expect("two readings");
+        assert_eq!(r.readings, 2);
+        assert!((r.max_deg - 1000.0 * DEG_PER_COUNT).abs() < 1e-9);
+        assert!((r.p50_deg - 100.0 * DEG_PER_COUNT).abs() < 1e-9);
+        assert_eq!(r.worst, (2, 3), "servo 7 is leg 2 joint 3");
+        // Not while the bus is not running.
+        f.stamp.seq = 2;
+        t.record(now, &f, false, 6_000);
+        assert_eq!(t.report().unwrap().readings, 2);
+        // Readings leave the window.
+        f.stamp.seq = 3;
+        t.record(now + WINDOW * 2, &f, false, 6_000);
+        assert_eq!(t.report(), None);
+    }
 
     #[test]
     fn seq_rate_is_exact_despite_gaps() {

@@ -171,4 +171,8 @@ pub struct ServoSimConfig {
     /// them in memory.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub storage_dir: Option<PathBuf>,
+    /// Faults the simulator injects (`[servo_sim.faults]`, none by default); see
+    /// [`crate::faults`].
+    #[serde(default)]
+    pub faults: crate::SimFaults,
 }

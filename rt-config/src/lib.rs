@@ -56,6 +56,7 @@ mod bus;
 pub mod cli;
 pub mod doctor;
 mod error;
+pub mod faults;
 mod gait;
 mod launch;
 mod load;
@@ -75,6 +76,7 @@ use serde::{Deserialize, Serialize};
 
 pub use bus::{BusConfig, BusProtocol, EchoMode, ServoGains, ServoSimConfig, SUPPORTED_BAUDS};
 pub use error::{ConfigError, Issue, Location};
+pub use faults::SimFaults;
 pub use gait::GaitConfig;
 pub use launch::{LaunchManifest, ProcessEntry, RestartKind, RestartPolicy};
 pub use robot::{

@@ -489,6 +489,10 @@ impl Config {
                 "must not be empty (leave it unset to keep registers in memory)",
             );
         }
+        let last_id = s.first_id.saturating_add(s.servo_count.saturating_sub(1));
+        for (key, reason) in s.faults.problems(s.first_id..=last_id) {
+            ck.fail(format!("servo_sim.faults.{key}"), reason);
+        }
     }
 
     fn check_teleop(&self, ck: &mut Checker) {

@@ -444,3 +444,26 @@ fn cli_check_and_show() {
     let shown = Config::from_toml_str(&text, "shown").unwrap();
     assert_eq!(shown.teleop.port, 9000);
 }
+
+#[test]
+fn servo_sim_faults_are_checked_by_key() {
+    expect_key(
+        "[servo_sim.faults]\nbyte_error_rate = 1.5\n",
+        "servo_sim.faults.byte_error_rate",
+    );
+    expect_key(
+        "[servo_sim.faults]\nservo_down = [{ id = 31, at_s = 1.0, for_s = 1.0 }]\n",
+        "servo_sim.faults.servo_down[0].id",
+    );
+    expect_key(
+        "[servo_sim.faults]\nstuck = [{ at_s = 1.0, for_s = 0.0 }]\n",
+        "servo_sim.faults.stuck[0].for_s",
+    );
+    let c = Config::from_toml_str(
+        "[servo_sim.faults]\nseed = 4\ndrop_rate = 0.001\nbrownout = [{ at_s = 3.0 }]\n",
+        "test.toml",
+    )
+    .unwrap();
+    assert_eq!(c.servo_sim.faults.brownout[0].at_s, 3.0);
+    assert!(!Config::default().servo_sim.faults.any());
+}

@@ -49,6 +49,7 @@ use servo_fw::protocol::RESPONSE_MAX_LEN;
 use servo_fw::{Baud, Counters, FirmwareConfig};
 
 use crate::config::{ConfigError, SimConfig};
+use crate::faults::{FaultStats, Injector, PowerEvent};
 use crate::plant::Potentiometer;
 use crate::rng::SplitMix64;
 use crate::step::T_CYCLE_US;
@@ -118,6 +119,8 @@ pub struct ServoReport {
     pub motor_enabled: bool,
     /// Whether a protection trip is latched.
     pub tripped: bool,
+    /// Whether the servo has power (false while a `servo_down` fault holds it dead).
+    pub powered: bool,
     /// True output angle, degrees.
     pub angle_deg: f64,
     /// Motor current, A.
@@ -155,6 +158,7 @@ pub struct BusSim {
     seq: u64,
     delivered: VecDeque<WireByte>,
     stats: BusStats,
+    faults: Injector,
 }
 
 /// End time of byte `k` (0-based) of a burst starting at `start` at `baud`.
@@ -263,6 +267,10 @@ impl BusSim {
             seq: 0,
             delivered: VecDeque::new(),
             stats: BusStats::default(),
+            faults: Injector::new(&config.faults, |id| {
+                let i = usize::from(id.checked_sub(config.first_id)?);
+                (i < config.servos).then_some(i)
+            }),
         })
     }
 
@@ -326,11 +334,17 @@ impl BusSim {
             baud_mismatch_bytes: slot.baud_mismatch_bytes,
             motor_enabled: fw.motor_enabled(),
             tripped: fw.trip().is_some(),
+            powered: slot.unit.is_powered(),
             angle_deg: plant.angle_deg(),
             current_a: plant.current_a(),
             peak_current_a: slot.unit.peak_current_a(),
             temperature_c: plant.temperature_c(),
         })
+    }
+
+    /// What the fault injector did so far ([`SimConfig::faults`]).
+    pub fn fault_stats(&self) -> FaultStats {
+        self.faults.stats()
     }
 
     /// Reports of every servo, by index.
@@ -415,6 +429,7 @@ impl BusSim {
     /// The earliest time at which something happens on the bus or in a servo, µs.
     pub fn next_event_us(&self) -> u64 {
         let wire = self.pending.keys().next().map_or(u64::MAX, |k| k.0);
+        let wire = wire.min(self.faults.next_event_us());
         let slots = self
             .slots
             .iter()
@@ -456,6 +471,10 @@ impl BusSim {
     }
 
     fn run_events_at(&mut self, t: u64) {
+        // 0. Injected power faults.
+        while let Some(ev) = self.faults.pop_event(t) {
+            self.power_event(ev, t);
+        }
         // 1. Wire bytes ending now, in queue order.
         while let Some((&key, _)) = self.pending.first_key_value() {
             if key.0 != t {
@@ -480,9 +499,38 @@ impl BusSim {
         }
     }
 
-    fn deliver(&mut self, wb: WireByte) {
+    fn power_event(&mut self, ev: PowerEvent, t: u64) {
+        match ev {
+            PowerEvent::Down(i) => {
+                if let Some(slot) = self.slots.get_mut(i) {
+                    slot.unit.power_off(t);
+                    slot.tx_poll_us = None;
+                }
+            }
+            PowerEvent::Up(i) => {
+                if let Some(slot) = self.slots.get_mut(i) {
+                    slot.unit.power_on(t);
+                    slot.tx_poll_us = None;
+                }
+            }
+            PowerEvent::Brownout => {
+                // A servo still dead from a `servo_down` stays dead.
+                for slot in self.slots.iter_mut().filter(|s| s.unit.is_powered()) {
+                    slot.unit.power_on(t);
+                    slot.tx_poll_us = None;
+                }
+            }
+        }
+    }
+
+    fn deliver(&mut self, mut wb: WireByte) {
+        // The noise is on the one wire: everybody gets the same byte, or nobody.
+        match self.faults.on_byte(wb.byte, wb.end_us) {
+            Some(b) => wb.byte = b,
+            None => return,
+        }
         for slot in &mut self.slots {
-            if !slot.connected {
+            if !slot.connected || !slot.unit.is_powered() {
                 continue;
             }
             let fw = slot.unit.firmware_mut();
@@ -504,6 +552,7 @@ impl BusSim {
     fn poll_tx(&mut self, i: usize, t: u64) {
         let mut frame = [0u8; RESPONSE_MAX_LEN];
         let slot = &mut self.slots[i];
+        let powered = slot.unit.is_powered();
         let fw = slot.unit.firmware_mut();
         let n = match fw.poll_tx(t) {
             Some(f) => {
@@ -519,7 +568,7 @@ impl BusSim {
             }
         };
         slot.tx_poll_us = None;
-        if !slot.connected {
+        if !slot.connected || !powered {
             // The response was due when the line broke: it never reaches the wire.
             return;
         }
@@ -826,6 +875,135 @@ mod tests {
         sim.advance(end + 2_000);
         assert!(drain(&mut sim).iter().all(|w| w.source == Source::Host));
         assert_eq!(sim.report(0).unwrap().bytes_sent, 0);
+    }
+
+    fn host_gets(sim: &mut BusSim, frame: &[u8], t: u64) -> (Vec<u8>, u64) {
+        let _ = drain(sim);
+        let end = sim.feed_host_bytes(frame, t);
+        sim.advance(end + 2_000);
+        let got = drain(sim)
+            .iter()
+            .filter(|w| w.source != Source::Host)
+            .map(|w| w.byte)
+            .collect();
+        (got, end + 2_000)
+    }
+
+    #[test]
+    fn a_servo_that_dies_is_silent_then_powers_up_with_its_motor_off() {
+        use rt_config::faults::ServoDown;
+        let mut cfg = small(3);
+        cfg.faults.servo_down.push(ServoDown {
+            id: 2,
+            at_s: 0.05,
+            for_s: 0.1,
+        });
+        let mut sim = BusSim::new(&cfg).unwrap();
+        let t = sim.feed_host_bytes(
+            &write(2, Register::MotorEnable, Payload::from_u8(1)),
+            10_000,
+        );
+        sim.advance(t + 3_000);
+        assert!(sim.report(1).unwrap().motor_enabled);
+        sim.advance(60_000);
+        assert!(!sim.report(1).unwrap().powered);
+        let (got, t) = host_gets(&mut sim, &read_pos(2), 60_000);
+        assert!(got.is_empty(), "a dead servo does not answer");
+        let (got, _) = host_gets(&mut sim, &read_pos(3), t);
+        assert_eq!(Response::parse_bytes(&got).unwrap().id, 3);
+        sim.advance(160_000);
+        let r = sim.report(1).unwrap();
+        assert!(r.powered && !r.motor_enabled, "power-up state: motor off");
+        let (got, _) = host_gets(&mut sim, &read_pos(2), 165_000);
+        assert_eq!(Response::parse_bytes(&got).unwrap().id, 2);
+        let f = sim.fault_stats();
+        assert_eq!((f.servo_downs, f.servo_ups), (1, 1));
+    }
+
+    #[test]
+    fn a_brownout_switches_every_motor_off_and_resets_the_ram_registers() {
+        use rt_config::faults::Brownout;
+        let mut cfg = small(4);
+        cfg.faults.brownout.push(Brownout { at_s: 0.1 });
+        let mut sim = BusSim::new(&cfg).unwrap();
+        let mut t = sim.feed_host_bytes(
+            &write(0xFE, Register::MotorEnable, Payload::from_u8(1)),
+            10_000,
+        );
+        t = sim.feed_host_bytes(
+            &write(0xFE, Register::ResponseDelay, Payload::from_u8(100)),
+            t + 3_000,
+        );
+        sim.advance(t + 3_000);
+        let delay = |sim: &BusSim| {
+            sim.servo(0)
+                .unwrap()
+                .firmware()
+                .register(Register::ResponseDelay)
+        };
+        let changed = delay(&sim);
+        assert!(sim.reports().iter().all(|r| r.motor_enabled));
+        sim.advance(100_000);
+        assert!(sim.reports().iter().all(|r| !r.motor_enabled && r.powered));
+        assert_ne!(delay(&sim), changed, "RAM registers back at their defaults");
+        assert_eq!(sim.fault_stats().brownouts, 1);
+        // The EEPROM survives: the IDs answer.
+        let (got, _) = host_gets(&mut sim, &read_pos(4), 105_000);
+        assert_eq!(Response::parse_bytes(&got).unwrap().id, 4);
+    }
+
+    #[test]
+    fn a_stuck_line_passes_nothing_and_noise_is_seeded() {
+        use rt_config::faults::Stuck;
+        let mut cfg = small(2);
+        cfg.faults.stuck.push(Stuck {
+            at_s: 0.02,
+            for_s: 0.01,
+        });
+        let mut sim = BusSim::new(&cfg).unwrap();
+        let _ = drain(&mut sim);
+        let end = sim.feed_host_bytes(&read_pos(1), 21_000);
+        sim.advance(end + 2_000);
+        assert!(drain(&mut sim).is_empty(), "not even the echo");
+        assert_eq!(sim.report(0).unwrap().counters.frames_for_me, 0);
+        assert_eq!(sim.fault_stats().stuck_bytes, 10);
+        let (got, _) = host_gets(&mut sim, &read_pos(1), 31_000);
+        assert_eq!(Response::parse_bytes(&got).unwrap().id, 1);
+
+        // Bit errors: the same corrupted bytes in every run; the servo's receiver drops the
+        // bad frames by their CRC.
+        let run = || {
+            let mut cfg = small(2);
+            cfg.faults.byte_error_rate = 0.05;
+            cfg.faults.seed = 9;
+            let mut sim = BusSim::new(&cfg).unwrap();
+            let mut t = 10_000;
+            let mut wire = Vec::new();
+            for _ in 0..200 {
+                t = sim.feed_host_bytes(&read_pos(1), t) + 2_000;
+                sim.advance(t);
+                wire.extend(drain(&mut sim));
+            }
+            (wire, sim.fault_stats(), sim.report(0).unwrap())
+        };
+        let (a, fa, ra) = run();
+        let (b, fb, _) = run();
+        assert_eq!((a, fa), (b, fb));
+        assert!(fa.corrupted_bytes > 50, "{fa:?}");
+        assert!(ra.rx_crc_errors + ra.rx_garbage > 0);
+        assert!(ra.counters.responses < 200 && ra.counters.responses > 100);
+    }
+
+    #[test]
+    fn fault_config_errors_name_the_key() {
+        let e = SimConfig::from_toml_str("[faults]\ndrop_rate = 2.0", "f").unwrap_err();
+        assert!(matches!(e, ConfigError::Invalid { ref key, .. } if key == "faults.drop_rate"));
+        let e = SimConfig::from_toml_str(
+            "servos = 3\n[faults]\nservo_down = [{ id = 9, at_s = 1.0, for_s = 1.0 }]",
+            "f",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("no simulated servo has ID 9"), "{e}");
     }
 
     #[test]

@@ -9,7 +9,10 @@
 //! as every process does: `--config FILE`, `$HEXAPOD_CONFIG`, `./hexapod.toml`, built-in
 //! defaults; keys `servo_sim.*` and `bus.baud`), the plant file (`--plant FILE`, a
 //! [`PlantFile`]: motor parameters, loads, per-servo overrides), and the flags `--link`,
-//! `--servos`, `--baud`, `--seed`.
+//! `--servos`, `--baud`, `--seed`. Faults (`[servo_sim.faults]`, [`crate::faults`]) can be
+//! added with `--fault-seed`, `--byte-error-rate`, `--drop-rate`, `--noise-bursts R:L`,
+//! `--servo-down ID@AT+FOR`, `--brownout AT`, `--stuck AT+FOR`; what was injected is printed
+//! with the per-servo counters.
 //!
 //! It is a process of the set like the others (`hexapod-node`: start-up, real-time set-up of
 //! `[rt.process.servo-sim]`, heartbeat, signals). It stops cleanly on SIGINT or SIGTERM (the
@@ -54,6 +57,28 @@ pub struct SimArgs {
     /// (default 0: calibrated exactly); `hexapod servo calibrate` corrects it.
     #[arg(long)]
     pub calibration_error_deg: Option<f64>,
+    /// Fault injection (over `[servo_sim.faults]`, see docs/RELIABILITY.md): seed of the
+    /// fault draws.
+    #[arg(long)]
+    pub fault_seed: Option<u64>,
+    /// Probability that a byte on the wire gets one bit flipped (0..=1).
+    #[arg(long)]
+    pub byte_error_rate: Option<f64>,
+    /// Probability that a byte on the wire is lost (0..=1).
+    #[arg(long)]
+    pub drop_rate: Option<f64>,
+    /// Noise bursts `RATE_PER_S:LENGTH_US`, e.g. `0.5:300`.
+    #[arg(long, value_name = "RATE_PER_S:LENGTH_US")]
+    pub noise_bursts: Option<String>,
+    /// A servo that dies and powers up again: `ID@AT_S+FOR_S`, e.g. `7@2.0+1.0` (repeatable).
+    #[arg(long, value_name = "ID@AT_S+FOR_S")]
+    pub servo_down: Vec<String>,
+    /// A brown-out at `AT_S` seconds: every servo back to its power-up state (repeatable).
+    #[arg(long, value_name = "AT_S")]
+    pub brownout: Vec<f64>,
+    /// A stuck line `AT_S+FOR_S`: nothing gets through (repeatable).
+    #[arg(long, value_name = "AT_S+FOR_S")]
+    pub stuck: Vec<String>,
     /// The arguments every process takes.
     #[command(flatten)]
     pub node: hexapod_node::NodeArgs,
@@ -172,10 +197,73 @@ pub fn sim_config(
     if let Some(e) = args.calibration_error_deg {
         cfg.calibration_error_deg = e;
     }
+    apply_fault_args(&mut cfg.faults, args)?;
     cfg.validate().map_err(|e: ConfigError| e.to_string())?;
     let link = args.link.clone().unwrap_or_else(|| ss.link_path.clone());
     let baud = cfg.baud;
     Ok((cfg, link, baud))
+}
+
+fn parse_f64(what: &str, text: &str) -> Result<f64, String> {
+    text.trim()
+        .parse::<f64>()
+        .map_err(|e| format!("{what}: `{text}` is not a number ({e})"))
+}
+
+/// `A+B` as two numbers.
+fn parse_window(flag: &str, text: &str) -> Result<(f64, f64), String> {
+    let (a, b) = text
+        .split_once('+')
+        .ok_or_else(|| format!("--{flag} `{text}`: expected AT_S+FOR_S, e.g. 2.0+0.5"))?;
+    Ok((
+        parse_f64(&format!("--{flag} AT_S"), a)?,
+        parse_f64(&format!("--{flag} FOR_S"), b)?,
+    ))
+}
+
+/// The fault flags over the configured faults (validated with the rest afterwards).
+///
+/// # Errors
+/// A flag that does not parse, as text naming it.
+pub fn apply_fault_args(f: &mut rt_config::SimFaults, args: &SimArgs) -> Result<(), String> {
+    use rt_config::faults::{Brownout, ServoDown, Stuck};
+    if let Some(s) = args.fault_seed {
+        f.seed = s;
+    }
+    if let Some(r) = args.byte_error_rate {
+        f.byte_error_rate = r;
+    }
+    if let Some(r) = args.drop_rate {
+        f.drop_rate = r;
+    }
+    if let Some(text) = &args.noise_bursts {
+        let (rate, len) = text.split_once(':').ok_or_else(|| {
+            format!("--noise-bursts `{text}`: expected RATE_PER_S:LENGTH_US, e.g. 0.5:300")
+        })?;
+        f.burst_rate_per_s = parse_f64("--noise-bursts RATE_PER_S", rate)?;
+        f.burst_length_us = len.trim().parse().map_err(|e| {
+            format!("--noise-bursts LENGTH_US: `{len}` is not a whole number of us ({e})")
+        })?;
+    }
+    for text in &args.servo_down {
+        let (id, window) = text
+            .split_once('@')
+            .ok_or_else(|| format!("--servo-down `{text}`: expected ID@AT_S+FOR_S, e.g. 7@2+1"))?;
+        let id = id
+            .trim()
+            .parse::<u8>()
+            .map_err(|e| format!("--servo-down ID: `{id}` is not a servo ID ({e})"))?;
+        let (at_s, for_s) = parse_window("servo-down", window)?;
+        f.servo_down.push(ServoDown { id, at_s, for_s });
+    }
+    for &at_s in &args.brownout {
+        f.brownout.push(Brownout { at_s });
+    }
+    for text in &args.stuck {
+        let (at_s, for_s) = parse_window("stuck", text)?;
+        f.stuck.push(Stuck { at_s, for_s });
+    }
+    Ok(())
 }
 
 /// Runs `hexapod proc servo-sim` until SIGINT or SIGTERM (or `--duration`): the simulated
@@ -546,6 +634,13 @@ mod tests {
             seed: None,
             plant: Some(plant),
             calibration_error_deg: None,
+            fault_seed: None,
+            byte_error_rate: None,
+            drop_rate: None,
+            noise_bursts: None,
+            servo_down: Vec::new(),
+            brownout: Vec::new(),
+            stuck: Vec::new(),
             node: hexapod_node::NodeArgs::default(),
         };
         let (project, _) = rt_config::Config::resolve(Some(&project)).unwrap();
@@ -556,8 +651,51 @@ mod tests {
         assert_eq!(baud, 1_000_000);
         let bad = SimArgs {
             baud: Some(1234),
-            ..args
+            ..args.clone()
         };
         assert!(sim_config(&project, &bad).unwrap_err().contains("baud"));
+        // Fault flags add to the configured faults and are validated with them.
+        let faulty = SimArgs {
+            byte_error_rate: Some(1e-3),
+            noise_bursts: Some("0.5:300".into()),
+            servo_down: vec!["3@1.5+0.5".into()],
+            brownout: vec![4.0],
+            stuck: vec!["6+0.25".into()],
+            ..args.clone()
+        };
+        let (cfg, _, _) = sim_config(&project, &faulty).unwrap();
+        let f = &cfg.faults;
+        assert_eq!(
+            (f.byte_error_rate, f.burst_rate_per_s, f.burst_length_us),
+            (1e-3, 0.5, 300)
+        );
+        assert_eq!(
+            (
+                f.servo_down[0].id,
+                f.servo_down[0].at_s,
+                f.servo_down[0].for_s
+            ),
+            (3, 1.5, 0.5)
+        );
+        assert_eq!(
+            (f.brownout[0].at_s, f.stuck[0].at_s, f.stuck[0].for_s),
+            (4.0, 6.0, 0.25)
+        );
+        let e = sim_config(
+            &project,
+            &SimArgs {
+                servo_down: vec!["9@1+1".into()],
+                ..args.clone()
+            },
+        );
+        assert!(e.unwrap_err().contains("faults.servo_down[0].id"));
+        let e = sim_config(
+            &project,
+            &SimArgs {
+                stuck: vec!["6".into()],
+                ..args.clone()
+            },
+        );
+        assert!(e.unwrap_err().contains("AT_S+FOR_S"));
     }
 }

@@ -87,6 +87,8 @@ pub struct SimConfig {
     /// Directory of the servos' EEPROM files (`servo-<index>.eeprom`); `None` keeps them in
     /// memory, which replays need.
     pub storage_dir: Option<PathBuf>,
+    /// Faults to inject ([`crate::faults`]); none by default.
+    pub faults: rt_config::SimFaults,
 }
 
 impl Default for SimConfig {
@@ -103,6 +105,7 @@ impl Default for SimConfig {
             calibration_error_deg: 0.0,
             overrides: Vec::new(),
             storage_dir: None,
+            faults: rt_config::SimFaults::default(),
         }
     }
 }
@@ -174,6 +177,7 @@ impl SimConfig {
                 ..LoadTorque::default()
             },
             storage_dir: ss.storage_dir.clone(),
+            faults: ss.faults.clone(),
             ..SimConfig::default()
         }
     }
@@ -249,6 +253,20 @@ impl SimConfig {
             return Err(ConfigError::Invalid {
                 key: "calibration_error_deg".into(),
                 reason: "must be 0..=10 degrees".into(),
+            });
+        }
+        let last_id = self
+            .first_id
+            .saturating_add((self.servos - 1).min(255) as u8);
+        if let Some((key, reason)) = self
+            .faults
+            .problems(self.first_id..=last_id)
+            .into_iter()
+            .next()
+        {
+            return Err(ConfigError::Invalid {
+                key: format!("faults.{key}"),
+                reason,
             });
         }
         self.motor.validate().map_err(|e| invalid("motor.", e))?;

@@ -33,6 +33,7 @@
 //! | [`cli`] | `hexapod proc servo-sim`, `hexapod servo step`, `hexapod servo spline` |
 //! | [`plot`] | PNG plots of step responses |
 //! | [`rng`] | the seeded generator of the servo-to-servo variation |
+//! | [`faults`] | seeded fault injection on the wire: bit errors, lost bytes, noise bursts, dead servos, brown-outs, a stuck line |
 //!
 //! # Determinism
 //!
@@ -64,6 +65,7 @@ pub mod bus;
 pub mod cli;
 pub mod config;
 pub mod eeprom;
+pub mod faults;
 pub mod plant;
 pub mod plot;
 pub mod pty;

@@ -72,6 +72,8 @@ pub struct ShellSummary {
     pub reports: Vec<ServoReport>,
     /// Bus counters.
     pub bus: BusStats,
+    /// What the fault injector did.
+    pub faults: crate::faults::FaultStats,
     /// Bytes dropped because the host did not read them.
     pub host_overrun_bytes: u64,
     /// Virtual time at the stop, µs.
@@ -231,7 +233,12 @@ impl Shell {
 
     /// The per-servo table as text (what SIGUSR1 and the exit print).
     pub fn report(&self) -> String {
-        format_reports(&self.sim.reports(), &self.sim.stats(), self.overrun)
+        let mut s = format_reports(&self.sim.reports(), &self.sim.stats(), self.overrun);
+        let f = self.sim.fault_stats();
+        if f != crate::faults::FaultStats::default() {
+            s.push_str(&format_faults(&f));
+        }
+        s
     }
 
     /// Stops: runs the servos up to now and reports (the link is removed when the shell is
@@ -242,6 +249,7 @@ impl Shell {
         ShellSummary {
             reports: self.sim.reports(),
             bus: self.sim.stats(),
+            faults: self.sim.fault_stats(),
             host_overrun_bytes: self.overrun,
             elapsed_us: end,
         }
@@ -344,6 +352,21 @@ impl Drop for Background {
             let _ = self.join();
         }
     }
+}
+
+/// The fault counters as one line.
+pub fn format_faults(f: &crate::faults::FaultStats) -> String {
+    format!(
+        "servo-sim faults: corrupted {} B, dropped {} B, bursts {} ({} B), stuck {} B, servo downs {}, ups {}, brown-outs {}\n",
+        f.corrupted_bytes,
+        f.dropped_bytes,
+        f.bursts,
+        f.burst_bytes,
+        f.stuck_bytes,
+        f.servo_downs,
+        f.servo_ups,
+        f.brownouts
+    )
 }
 
 /// The per-servo counters as a text table (what SIGUSR1 and the exit print).

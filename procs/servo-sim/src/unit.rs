@@ -118,6 +118,11 @@ pub struct SimServo {
     /// The current-channel conversion: taken just after the PWM update, A (magnitude).
     current_sample_a: f64,
     sample_armed: bool,
+    /// What the firmware powers up with (its EEPROM is kept across power cycles).
+    boot_calibration: Calibration,
+    boot_config: FirmwareConfig,
+    /// The servo has power (see [`SimServo::power_off`]).
+    powered: bool,
 }
 
 impl SimServo {
@@ -154,6 +159,9 @@ impl SimServo {
         };
         let fw = Servo::new(storage, calibration, firmware).map_err(UnitError::Firmware)?;
         Ok(Self {
+            boot_calibration: calibration,
+            boot_config: firmware,
+            powered: true,
             fw,
             plant,
             pot: spec.pot,
@@ -211,6 +219,34 @@ impl SimServo {
         self.peak_current_a = 0.0;
     }
 
+    /// Cuts the servo's power (fault injection): the motor coasts, the firmware stops (it
+    /// hears and sends nothing, see [`crate::bus::BusSim`]), the plant runs on.
+    pub fn power_off(&mut self, now_us: u64) {
+        self.integrate_to(now_us);
+        self.bridge = Bridge::Coast;
+        self.powered = false;
+    }
+
+    /// Powers the servo up again: a new firmware from its EEPROM (ID, baud, a committed
+    /// calibration), every RAM register at its power-up default, motor off, no ADC sample
+    /// yet; the plant keeps its state. Also the reset of a brown-out (called while powered).
+    pub fn power_on(&mut self, now_us: u64) {
+        self.integrate_to(now_us);
+        let storage = self.fw.storage().clone();
+        // The configuration was validated when the servo was first built.
+        if let Ok(fw) = Servo::new(storage, self.boot_calibration, self.boot_config) {
+            self.fw = fw;
+        }
+        self.bridge = Bridge::Coast;
+        self.sample_armed = false;
+        self.powered = true;
+    }
+
+    /// Whether the servo has power.
+    pub fn is_powered(&self) -> bool {
+        self.powered
+    }
+
     /// Integrates the plant up to `now_us` with the held bridge state, without a control step.
     pub fn integrate_to(&mut self, now_us: u64) {
         let Some(last) = self.last_step_us else {
@@ -236,6 +272,9 @@ impl SimServo {
     /// hold its output. Returns the firmware's motor voltage, V.
     pub fn control_step(&mut self, now_us: u64) -> f32 {
         self.integrate_to(now_us);
+        if !self.powered {
+            return 0.0;
+        }
         let adc = self.pot.adc(self.plant.angle_deg());
         let current = self
             .fw

@@ -337,7 +337,9 @@ impl BusLoop {
                 f.current_age_us[i] = age(st.current_at_us);
             }
             f.error[i] = st.error;
-            f.link[i] = if st.consecutive_timeouts > 0 {
+            f.link[i] = if st.health == crate::schedule::ServoHealth::Offline {
+                LinkState::Offline
+            } else if st.consecutive_timeouts > 0 {
                 LinkState::Timeout
             } else if st.last_response_us.is_some() {
                 LinkState::Online
@@ -539,7 +541,15 @@ mod tests {
         }
         assert!(!lp.link_down());
         assert_eq!(lp.stats().state(), Ok(BusState::Running));
-        assert_eq!(motor_enables(&ev), 30, "every servo re-enabled once");
+        // Every servo once by the re-enabling of the whole bus; a servo the outage had
+        // marked offline and that answers afterwards is re-initialised once more on its own
+        // (Scheduler::reinit_frames: target, then motor enable; harmless to a running servo).
+        let enables = motor_enables(&ev);
+        assert!((30..=30 + 2 * 5).contains(&enables), "{enables}");
+        assert!(lp
+            .scheduler()
+            .servos()
+            .all(|s| s.health != crate::schedule::ServoHealth::Offline));
         assert_eq!(lp.counters().reopens, 1);
     }
 }

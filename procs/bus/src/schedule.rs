@@ -88,7 +88,24 @@ pub struct ScheduleConfig {
     /// Controller settings broadcast in every enabling cycle (`[bus.gains]`; none set: none
     /// written, the servos keep their power-up values).
     pub gains: rt_config::ServoGains,
+    /// Failed reads in a row (timeouts, missing sync-read responses) after which a servo is
+    /// marked offline ([`ServoHealth::Offline`]): out of the reads, probed at a low rate.
+    pub offline_after: u8,
+    /// An offline servo is probed (one position read) every this many cycles; with several
+    /// offline, one probe a cycle in turn.
+    pub probe_every: u16,
+    /// While the motors run, one servo's motor enable (register 5) is read every this many
+    /// cycles, in turn (0: never): a 0 means the servo was reset (a brown-out) and every
+    /// servo is re-initialised ([`Scheduler::reinitialise`]).
+    pub enable_check_every: u16,
 }
+
+/// Default [`ScheduleConfig::offline_after`]: three failed reads in a row.
+pub const DEFAULT_OFFLINE_AFTER: u8 = 3;
+/// Default [`ScheduleConfig::probe_every`]: 10 cycles, about 0.1 s.
+pub const DEFAULT_PROBE_EVERY: u16 = 10;
+/// Default [`ScheduleConfig::enable_check_every`]: 5 cycles, about 50 ms.
+pub const DEFAULT_ENABLE_CHECK_EVERY: u16 = 5;
 
 impl ScheduleConfig {
     /// The scheduler settings of a bus and safety configuration.
@@ -111,6 +128,9 @@ impl ScheduleConfig {
             protocol: bus.protocol,
             sync_read_every: bus.sync_read_every,
             gains: bus.gains,
+            offline_after: DEFAULT_OFFLINE_AFTER,
+            probe_every: DEFAULT_PROBE_EVERY,
+            enable_check_every: DEFAULT_ENABLE_CHECK_EVERY,
         }
     }
 }
@@ -136,6 +156,9 @@ impl Default for ScheduleConfig {
             protocol: BusProtocol::Thesis,
             gains: rt_config::ServoGains::default(),
             sync_read_every: 1,
+            offline_after: DEFAULT_OFFLINE_AFTER,
+            probe_every: DEFAULT_PROBE_EVERY,
+            enable_check_every: DEFAULT_ENABLE_CHECK_EVERY,
         }
     }
 }
@@ -358,6 +381,15 @@ pub struct Counters {
     /// Broadcast writes of `[bus.gains]` settings sent (each enabling cycle sends one per
     /// configured setting).
     pub gain_writes: u64,
+    /// Times a servo was marked offline.
+    pub offline_events: u64,
+    /// Probe reads sent to offline servos.
+    pub probes: u64,
+    /// Servos re-initialised one by one after they came back ([`Scheduler::reinit_frames`]).
+    pub servo_reinits: u64,
+    /// Motor-enable reads that found a running servo's motor off (a reset, e.g. a
+    /// brown-out): each re-initialises every servo.
+    pub resets_detected: u64,
 }
 
 /// Summary of one completed cycle.
@@ -421,6 +453,63 @@ pub struct ServoState {
     /// Its answer to the read of the protocol version (register 13) at start: 1 or 2 (an old
     /// servo's error 3 is 1); `None` before, without an answer, or when not read.
     pub protocol_version: Option<u8>,
+    /// Whether it answers (the health table).
+    pub health: ServoHealth,
+    /// When it was last marked offline, µs.
+    pub offline_since_us: Option<u64>,
+}
+
+/// A servo's entry in the health table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
+pub enum ServoHealth {
+    /// Not heard yet.
+    #[default]
+    Unknown,
+    /// Its last read was answered (or it failed fewer than `offline_after` in a row).
+    Online,
+    /// `offline_after` reads in a row failed: left out of the reads and the sync read,
+    /// probed every `probe_every` cycles, re-initialised when it answers.
+    Offline,
+}
+
+/// Most frames of one servo's re-initialisation ([`Scheduler::reinit_frames`]).
+pub const REINIT_MAX: usize = 8;
+
+/// The frames of one servo's re-initialisation, in order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReinitFrames {
+    kinds: [FrameKind; REINIT_MAX],
+    len: u8,
+}
+
+impl Default for ReinitFrames {
+    fn default() -> Self {
+        ReinitFrames {
+            kinds: [FrameKind::ReadPosition; REINIT_MAX],
+            len: 0,
+        }
+    }
+}
+
+impl ReinitFrames {
+    /// Appends a frame (beyond [`REINIT_MAX`] it is dropped: a programming error caught by
+    /// the tests).
+    pub fn push(&mut self, kind: FrameKind) {
+        debug_assert!(
+            usize::from(self.len) < REINIT_MAX,
+            "reinit sequence too long"
+        );
+        if usize::from(self.len) < REINIT_MAX {
+            self.kinds[usize::from(self.len)] = kind;
+            self.len += 1;
+        }
+    }
+
+    /// The frames, in order.
+    pub fn as_slice(&self) -> &[FrameKind] {
+        &self.kinds[..usize::from(self.len)]
+    }
 }
 
 /// A frame seen on the wire, for the trace recorder: the host's frames as sent (`tx`), the
@@ -517,6 +606,8 @@ struct ServoSlot {
     state: ServoState,
     /// Earliest start of the next frame to this servo.
     ready_at: u64,
+    /// Next frame of its re-initialisation ([`Scheduler::reinit_frames`]), `None`: none due.
+    reinit_step: Option<u8>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -589,6 +680,12 @@ pub struct Scheduler {
     resume_counts_per_us: f64,
     /// Per servo, while it ramps: the last value written and when.
     ramp: [resume::RampSlot; MAX_SERVOS],
+    /// The servos (bus indices) listed in the sync read on the wire, in list order.
+    sync_list: [u8; MAX_SERVOS],
+    sync_len: u8,
+    /// Rotation cursors of the probes and the motor-enable checks.
+    probe_cursor: usize,
+    check_cursor: usize,
 }
 
 impl Scheduler {
@@ -616,6 +713,7 @@ impl Scheduler {
             joint: joints[0],
             state: ServoState::default(),
             ready_at: 0,
+            reinit_step: None,
         };
         let mut servos = [blank; MAX_SERVOS];
         for (slot, j) in servos.iter_mut().zip(joints) {
@@ -690,6 +788,10 @@ impl Scheduler {
             resume: Resume::Off,
             resume_counts_per_us: 0.0,
             ramp: [None; MAX_SERVOS],
+            sync_list: [0; MAX_SERVOS],
+            sync_len: 0,
+            probe_cursor: 0,
+            check_cursor: 0,
         })
     }
 
@@ -902,8 +1004,19 @@ impl Scheduler {
     /// servos that may have lost their RAM registers: a reopened port, a restarted simulator,
     /// a brown-out. Without targets (or with the motors off) nothing changes: those states
     /// already write what a powered-up servo needs.
+    ///
+    /// What the health table knew is void too: offline servos become unknown and are read
+    /// again at once (not one probe at a time), so a bus whose line came back is whole again
+    /// within a rotation.
     pub fn reinitialise(&mut self) {
         self.reinit = true;
+        for slot in &mut self.servos[..self.n] {
+            if slot.state.health == ServoHealth::Offline {
+                slot.state.health = ServoHealth::Unknown;
+                slot.state.consecutive_timeouts = 0;
+            }
+            slot.reinit_step = None;
+        }
     }
 
     fn safety_running(&self) -> bool {
@@ -973,6 +1086,10 @@ impl Scheduler {
                 let c = self.read_cursor;
                 self.read_cursor = self.read_cursor.wrapping_add(1);
                 let servo = (c as usize) % n;
+                if self.excluded(servo) {
+                    // Offline: only probed (below).
+                    continue;
+                }
                 let pass = c / n as u32;
                 let current = self.cfg.read_current && pass % every == every - 1;
                 extras[servo] = Some(if current {
@@ -980,6 +1097,15 @@ impl Scheduler {
                 } else {
                     FrameKind::ReadPosition
                 });
+            }
+        }
+        // Re-initialisations, probes and motor-enable checks take a servo's extra slot.
+        let special = self.special_frames();
+        for (e, sp) in extras.iter_mut().zip(special.iter()).take(n) {
+            if let Some(kind) = sp {
+                if e.is_none_or(|k| k.is_read()) {
+                    *e = Some(*kind);
+                }
             }
         }
         // K: primaries after servo s's primary before s may be addressed again.
@@ -1071,7 +1197,8 @@ impl Scheduler {
             self.push_plan(0, FrameKind::SyncTargets, 0);
         }
         let every = u64::from(self.cfg.sync_read_every);
-        if every > 0 && self.sync_cycles.is_multiple_of(every) {
+        let listed = (0..self.n).filter(|&s| !self.excluded(s)).count();
+        if every > 0 && self.sync_cycles.is_multiple_of(every) && listed > 0 {
             self.push_plan(0, FrameKind::SyncReadPosition, 0);
         }
         self.sync_cycles += 1;
@@ -1079,6 +1206,107 @@ impl Scheduler {
             self.push_plan(0, FrameKind::SyncMotorEnable(true), 0);
         }
         self.push_gain_writes();
+        // Re-initialisations, probes and motor-enable checks: single frames after the rest.
+        let special = self.special_frames();
+        for (servo, kind) in special.iter().enumerate().take(self.n) {
+            if let Some(kind) = kind {
+                self.push_plan(servo, *kind, 0);
+            }
+        }
+    }
+
+    /// Whether servo `s` is left out of the reads: offline while another servo answers (when
+    /// every servo is silent the line is at fault, not the servos: they all stay in, and the
+    /// bus loop's link-down handling takes over).
+    fn excluded(&self, s: usize) -> bool {
+        self.servos[s].state.health == ServoHealth::Offline
+            && self.servos[..self.n]
+                .iter()
+                .any(|x| x.state.health == ServoHealth::Online)
+    }
+
+    /// The per-servo (re-)initialisation sequence of servo `servo`, in order, one frame a
+    /// cycle: what a servo that powered up again (RAM registers at their defaults, motor
+    /// off) needs before it follows the targets again. Today its current target, then motor
+    /// enable; nothing without a target. The one place to extend it (e.g. gains written at
+    /// enable time).
+    pub fn reinit_frames(&self, servo: usize) -> ReinitFrames {
+        let mut f = ReinitFrames::default();
+        if let Some(c) = self.servos.get(servo).and_then(|s| s.state.target_counts) {
+            f.push(FrameKind::Target(c));
+            f.push(FrameKind::MotorEnable(true));
+        }
+        f
+    }
+
+    /// This cycle's single frames beyond the plan's own, by servo: the next step of each
+    /// pending re-initialisation, a probe of one offline servo every `probe_every` cycles,
+    /// and a motor-enable check of one running servo every `enable_check_every` cycles.
+    fn special_frames(&mut self) -> [Option<FrameKind>; MAX_SERVOS] {
+        let mut out = [None; MAX_SERVOS];
+        let n = self.n;
+        let steady = matches!(self.safety, SafetyState::Active | SafetyState::Holding);
+        #[allow(clippy::needless_range_loop)] // reinit_frames borrows self
+        for s in 0..n {
+            let Some(step) = self.servos[s].reinit_step else {
+                continue;
+            };
+            if !steady {
+                // Motors off or the whole bus being (re-)enabled: that covers this servo.
+                self.servos[s].reinit_step = None;
+                continue;
+            }
+            let frames = self.reinit_frames(s);
+            match frames.as_slice().get(usize::from(step)) {
+                Some(&kind) => {
+                    out[s] = Some(kind);
+                    self.servos[s].reinit_step = Some(step + 1);
+                }
+                None => {
+                    self.servos[s].reinit_step = None;
+                    self.counters.servo_reinits += 1;
+                }
+            }
+        }
+        let probe = u64::from(self.cfg.probe_every.max(1));
+        if self.cycle_index.is_multiple_of(probe) {
+            if let Some(s) = (0..n)
+                .map(|k| (self.probe_cursor + k) % n)
+                .find(|&s| self.excluded(s) && out[s].is_none())
+            {
+                out[s] = Some(FrameKind::ReadPosition);
+                self.probe_cursor = s + 1;
+                self.counters.probes += 1;
+            }
+        }
+        let check = u64::from(self.cfg.enable_check_every);
+        if steady && check > 0 && self.cycle_index.is_multiple_of(check) {
+            if let Some(s) = (0..n).map(|k| (self.check_cursor + k) % n).find(|&s| {
+                self.servos[s].state.health == ServoHealth::Online
+                    && self.servos[s].reinit_step.is_none()
+                    && self.servos[s].state.target_counts.is_some()
+                    && out[s].is_none()
+            }) {
+                out[s] = Some(FrameKind::ReadMotorEnable);
+                self.check_cursor = s + 1;
+            }
+        }
+        out
+    }
+
+    /// A read of servo `idx` failed (timeout, missing sync-read response).
+    fn read_failed(&mut self, idx: usize, now: u64) {
+        self.counters.timeouts += 1;
+        let limit = u32::from(self.cfg.offline_after.max(1));
+        let slot = &mut self.servos[idx];
+        let st = &mut slot.state;
+        st.consecutive_timeouts = st.consecutive_timeouts.saturating_add(1);
+        if st.consecutive_timeouts >= limit && st.health != ServoHealth::Offline {
+            st.health = ServoHealth::Offline;
+            st.offline_since_us = Some(now);
+            slot.reinit_step = None;
+            self.counters.offline_events += 1;
+        }
     }
 
     fn push_plan(&mut self, servo: usize, kind: FrameKind, attempt: u8) -> bool {
@@ -1123,21 +1351,22 @@ impl Scheduler {
             if now < deadline {
                 return Action::WaitRx { deadline };
             }
-            self.counters.timeouts += 1;
-            let st = &mut self.servos[usize::from(frame.servo)].state;
-            st.consecutive_timeouts = st.consecutive_timeouts.saturating_add(1);
+            self.read_failed(usize::from(frame.servo), now);
             self.flush_rx_garbage(now);
             self.line_free_us = Some(now.max(self.rx_floor_us));
             self.phase = Phase::Ready;
-            self.retry(frame);
+            if !self.excluded(usize::from(frame.servo)) {
+                self.retry(frame);
+            }
         }
         if let Phase::AwaitSync { frame, end, next } = self.phase {
             let mut k = usize::from(next);
-            while k < self.n && now >= self.sync_deadline(end, k) {
-                self.sync_missing(k);
+            let len = usize::from(self.sync_len);
+            while k < len && now >= self.sync_deadline(end, k) {
+                self.sync_missing(k, now);
                 k += 1;
             }
-            if k < self.n {
+            if k < len {
                 self.phase = Phase::AwaitSync {
                     frame,
                     end,
@@ -1170,11 +1399,11 @@ impl Scheduler {
             + k as u64 * wire::sync_position_slot_us(self.cfg.baud)
     }
 
-    /// Servo `k`'s response of a sync read is missing: counted as a read timeout.
-    fn sync_missing(&mut self, k: usize) {
-        self.counters.timeouts += 1;
-        let st = &mut self.servos[k].state;
-        st.consecutive_timeouts = st.consecutive_timeouts.saturating_add(1);
+    /// The response of the servo at place `k` of the sync read is missing: counted as a
+    /// read timeout.
+    fn sync_missing(&mut self, k: usize, now: u64) {
+        let idx = usize::from(self.sync_list[k]);
+        self.read_failed(idx, now);
     }
 
     fn earliest_echo_deadline(&self) -> Option<u64> {
@@ -1238,16 +1467,26 @@ impl Scheduler {
             };
         }
         let slot = &self.servos[usize::from(f.servo)];
+        let mut excluded = [false; MAX_SERVOS];
+        for (s, e) in excluded.iter_mut().enumerate().take(n) {
+            *e = self.excluded(s);
+        }
         let (id, len, listed) = if f.kind.is_sync() {
             let servos = &self.servos[..n];
             let buf = &mut self.tx_buf;
             let (len, listed) = match f.kind {
                 FrameKind::SyncReadPosition => {
                     let mut ids = [0u8; MAX_SERVOS];
-                    for (d, s) in ids.iter_mut().zip(servos) {
-                        *d = s.state.id;
+                    let mut k = 0;
+                    for (i, s) in servos.iter().enumerate() {
+                        if !excluded[i] {
+                            ids[k] = s.state.id;
+                            self.sync_list[k] = i as u8;
+                            k += 1;
+                        }
                     }
-                    (wire::emit_sync_read(&ids[..n], buf), n)
+                    self.sync_len = k as u8;
+                    (wire::emit_sync_read(&ids[..k], buf), k)
                 }
                 FrameKind::SyncMotorEnable(false) => {
                     let entries = servos.iter().map(|s| (s.state.id, 0));
@@ -1305,6 +1544,7 @@ impl Scheduler {
             FrameKind::ReadPosition
             | FrameKind::ReadCurrent
             | FrameKind::ReadProtocol
+            | FrameKind::ReadMotorEnable
             | FrameKind::SyncReadPosition => {
                 self.cycle.reads = self.cycle.reads.saturating_add(listed as u16);
             }
@@ -1607,17 +1847,21 @@ impl Scheduler {
             return true;
         };
         let k0 = usize::from(next);
-        let Some(j) = (k0..self.n).find(|&j| self.servos[j].state.id == r.id) else {
+        let len = usize::from(self.sync_len);
+        let Some(j) =
+            (k0..len).find(|&j| self.servos[usize::from(self.sync_list[j])].state.id == r.id)
+        else {
             // Not a servo that is still to answer (a repeat, or an unknown ID).
             self.counters.bad_responses += 1;
             return false;
         };
         for k in k0..j {
             // Its slot passed without its response.
-            self.sync_missing(k);
+            self.sync_missing(k, now);
         }
-        self.apply_response(j, FrameKind::SyncReadPosition, &r, now);
-        if j + 1 < self.n {
+        let idx = usize::from(self.sync_list[j]);
+        self.apply_response(idx, FrameKind::SyncReadPosition, &r, now);
+        if j + 1 < len {
             self.phase = Phase::AwaitSync {
                 frame,
                 end: req_end,
@@ -1675,7 +1919,15 @@ impl Scheduler {
 
     /// Applies servo `idx`'s response to a read of `kind` to its state and the counters.
     fn apply_response(&mut self, idx: usize, kind: FrameKind, r: &wire::Reply, now: u64) {
-        let st = &mut self.servos[idx].state;
+        let slot = &mut self.servos[idx];
+        let steady = matches!(self.safety, SafetyState::Active | SafetyState::Holding);
+        if slot.state.health == ServoHealth::Offline && steady && !self.reinit {
+            // Back: it may have lost power; re-initialise it (reinit_frames), from the next
+            // cycle on. (Otherwise the whole bus is being re-enabled, which covers it.)
+            slot.reinit_step = Some(0);
+        }
+        let st = &mut slot.state;
+        st.health = ServoHealth::Online;
         st.error = r.error as u8;
         st.last_response_us = Some(now);
         st.consecutive_timeouts = 0;
@@ -1690,6 +1942,15 @@ impl Scheduler {
         if data.len() == want {
             match kind {
                 FrameKind::ReadProtocol => st.protocol_version = Some(data[0]),
+                FrameKind::ReadMotorEnable => {
+                    let steady = matches!(self.safety, SafetyState::Active | SafetyState::Holding);
+                    if data[0] == 0 && steady && !self.reinit {
+                        // A running servo with its motor off was reset: a brown-out (or a
+                        // servo that restarted): re-initialise every servo.
+                        self.counters.resets_detected += 1;
+                        self.reinit = true;
+                    }
+                }
                 FrameKind::ReadPosition | FrameKind::SyncReadPosition => {
                     st.position_counts = Some(u16::from_le_bytes([data[0], data[1]]));
                     st.position_at_us = now;
@@ -1849,6 +2110,7 @@ mod tests {
     fn reads_fill_busy_windows_and_feed_back_positions() {
         let cfg = ScheduleConfig {
             reads_per_cycle: 6,
+            enable_check_every: 0,
             ..ScheduleConfig::default()
         };
         let mut rig = Rig::new(cfg, Faults::default());
@@ -2033,6 +2295,9 @@ mod tests {
     fn a_silent_servo_times_out_holds_the_line_and_is_retried() {
         let cfg = ScheduleConfig {
             reads_per_cycle: 30,
+            // Timeouts and retries only, never offline (see the health-table tests).
+            offline_after: u8::MAX,
+            enable_check_every: 0,
             ..ScheduleConfig::default()
         };
         let silent = ids()[4];
@@ -2067,10 +2332,90 @@ mod tests {
         assert!(summary.passed(), "{summary}");
     }
 
+    /// The health table in both protocols: a servo that stops answering is offline after
+    /// `offline_after` failed reads, left out of the reads (the cycle stays short), probed
+    /// every `probe_every` cycles, and re-initialised (target, then motor enable) when it
+    /// answers again.
+    #[test]
+    fn a_servo_that_stops_answering_goes_offline_is_probed_and_reinitialised() {
+        for sync_protocol in [false, true] {
+            let cfg = if sync_protocol {
+                ScheduleConfig {
+                    protocol: BusProtocol::Auto,
+                    ..ScheduleConfig::default()
+                }
+            } else {
+                ScheduleConfig {
+                    reads_per_cycle: 30,
+                    ..ScheduleConfig::default()
+                }
+            };
+            let mut rig = Rig::new(cfg, Faults::default());
+            for _ in 0..10 {
+                rig.cycle(Some(true));
+            }
+            let silent = ids()[4];
+            rig.io.line.set_faults(Faults {
+                silent_id: Some(silent),
+                ..Faults::default()
+            });
+            let mut offline_at = None;
+            for c in 0..40 {
+                rig.cycle(Some(true));
+                if offline_at.is_none() && rig.s().servo(4).unwrap().health == ServoHealth::Offline
+                {
+                    offline_at = Some(c);
+                }
+            }
+            let c = *rig.s().counters();
+            assert!(offline_at.is_some_and(|c| c < 5), "{offline_at:?}");
+            assert_eq!(c.offline_events, 1);
+            // Probes: about one every 10 cycles, and nothing else reads it.
+            assert!((3..=5).contains(&c.probes), "{c:?}");
+            assert_eq!(
+                rig.lp.feedback(0).link[4],
+                shm_types::LinkState::Offline.code()
+            );
+            // Back: answered, then its target and motor enable, in later cycles.
+            rig.io.line.set_faults(Faults::default());
+            rig.events.clear();
+            for _ in 0..15 {
+                rig.cycle(Some(true));
+            }
+            assert_eq!(rig.s().servo(4).unwrap().health, ServoHealth::Online);
+            assert_eq!(rig.s().counters().servo_reinits, 1, "sync {sync_protocol}");
+            let enables: Vec<u64> = rig
+                .events
+                .iter()
+                .filter(|e| e.tx)
+                .filter_map(|e| {
+                    servo_fw::protocol::Request::parse_bytes(e.frame())
+                        .ok()
+                        .map(|r| (e.t_us, r))
+                })
+                .filter(|(_, r)| {
+                    r.id == silent
+                        && r.register == servo_fw::registers::Register::MotorEnable as u8
+                        && matches!(r.op, servo_fw::protocol::Operation::Write(p) if p.as_slice() == [1])
+                })
+                .map(|(t, _)| t)
+                .collect();
+            assert_eq!(
+                enables.len(),
+                1,
+                "one motor enable for it (sync {sync_protocol})"
+            );
+            assert_eq!(rig.s().counters().rule_violations, 0);
+            let summary = trace::check(&rig.trace(), Rules::THESIS);
+            assert!(summary.passed(), "{summary}");
+        }
+    }
+
     #[test]
     fn corrupted_responses_count_crc_errors_and_are_retried() {
         let cfg = ScheduleConfig {
             reads_per_cycle: 10,
+            offline_after: u8::MAX,
             ..ScheduleConfig::default()
         };
         let mut rig = Rig::new(
@@ -2213,6 +2558,8 @@ mod tests {
         ScheduleConfig {
             protocol: BusProtocol::Auto,
             sync_read_every: read_every,
+            // The cycles' frames are pinned: no motor-enable checks.
+            enable_check_every: 0,
             ..ScheduleConfig::default()
         }
     }
@@ -2276,8 +2623,13 @@ mod tests {
 
     #[test]
     fn a_silent_servo_misses_its_slot_and_the_others_keep_theirs() {
-        // Silent after the start (silent at the start, `auto` would choose the thesis).
-        let mut rig = started(sync(1), Faults::default());
+        // Silent after the start (silent at the start, `auto` would choose the thesis);
+        // never offline here (see the health-table tests).
+        let cfg = ScheduleConfig {
+            offline_after: u8::MAX,
+            ..sync(1)
+        };
+        let mut rig = started(cfg, Faults::default());
         rig.io.line.set_faults(Faults {
             silent_id: Some(7),
             ..Faults::default()

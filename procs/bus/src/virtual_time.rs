@@ -104,6 +104,8 @@ pub struct IdealServos {
     response_delay_us: u64,
     ids: Vec<u8>,
     targets: Vec<u16>,
+    /// Motor enable of each servo (register 5), by index of `ids`.
+    enabled: Vec<u8>,
     faults: Faults,
     rx: Receiver,
     /// Bytes on their way to the host: (arrival µs, byte), in arrival order.
@@ -126,6 +128,7 @@ impl IdealServos {
             response_delay_us,
             ids: ids.to_vec(),
             targets: vec![24248; ids.len()],
+            enabled: vec![0; ids.len()],
             faults: Faults::default(),
             rx: Receiver::new(Direction::Requests),
             queue: Default::default(),
@@ -180,11 +183,17 @@ impl IdealServos {
                     let b = p.as_slice();
                     self.targets[i] = u16::from_le_bytes([b[0], b[1]]);
                 }
+                if req.register == Register::MotorEnable as u8 && p.len() == 1 {
+                    self.enabled[i] = p.as_slice()[0];
+                }
                 return;
             }
             Operation::Read { .. } if Some(req.id) == self.faults.silent_id => return,
             Operation::Read { .. } if req.register == Register::PresentPosition as u8 => {
                 Payload::from_u16(self.targets[i])
+            }
+            Operation::Read { .. } if req.register == Register::MotorEnable as u8 => {
+                Payload::from_u8(self.enabled[i])
             }
             Operation::Read { .. } if req.register == Register::Current as u8 => {
                 Payload::from_f32(0.25)
@@ -261,6 +270,9 @@ impl VirtualLine for IdealServos {
                         self.frames_per_servo[i] += 1;
                         if w.register() == Register::TargetPosition && data.len() == 2 {
                             self.targets[i] = u16::from_le_bytes([data[0], data[1]]);
+                        }
+                        if w.register() == Register::MotorEnable && data.len() == 1 {
+                            self.enabled[i] = data[0];
                         }
                     }
                 }

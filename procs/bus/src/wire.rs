@@ -32,6 +32,9 @@ pub enum FrameKind {
     ReadCurrent,
     /// Read the protocol version (register 13), at start.
     ReadProtocol,
+    /// Read motor enable (register 5): a servo that reads 0 while the bus runs it has been
+    /// reset (a brown-out).
+    ReadMotorEnable,
     /// Sync write of the target position of every servo that has one (protocol version 2).
     SyncTargets,
     /// Sync write of motor enable to every servo.
@@ -57,6 +60,7 @@ impl FrameKind {
             FrameKind::ReadPosition
                 | FrameKind::ReadCurrent
                 | FrameKind::ReadProtocol
+                | FrameKind::ReadMotorEnable
                 | FrameKind::SyncReadPosition
         )
     }
@@ -91,6 +95,10 @@ impl FrameKind {
             FrameKind::MotorEnable(_) => 11,
             FrameKind::Gain { .. } => 14,
             FrameKind::ReadPosition | FrameKind::ReadCurrent | FrameKind::ReadProtocol => 10,
+            FrameKind::ReadPosition
+            | FrameKind::ReadCurrent
+            | FrameKind::ReadProtocol
+            | FrameKind::ReadMotorEnable => 10,
             FrameKind::SyncTargets => protocol::REQUEST_MIN_LEN + 3 * n,
             FrameKind::SyncMotorEnable(_) => protocol::REQUEST_MIN_LEN + 2 * n,
             FrameKind::SyncReadPosition => protocol::REQUEST_MIN_LEN + n,
@@ -102,7 +110,7 @@ impl FrameKind {
         match self {
             FrameKind::ReadPosition | FrameKind::SyncReadPosition => 2,
             FrameKind::ReadCurrent => 4,
-            FrameKind::ReadProtocol => 1,
+            FrameKind::ReadProtocol | FrameKind::ReadMotorEnable => 1,
             _ => 0,
         }
     }
@@ -127,6 +135,11 @@ pub(crate) fn request(id: u8, kind: FrameKind) -> Request {
         FrameKind::ReadCurrent => {
             Request::read(id, Register::Current as u8, Register::Current.size())
         }
+        FrameKind::ReadMotorEnable => Request::read(
+            id,
+            Register::MotorEnable as u8,
+            Register::MotorEnable.size(),
+        ),
         FrameKind::ReadProtocol => Request::read(
             id,
             Register::ProtocolVersion as u8,

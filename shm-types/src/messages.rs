@@ -396,7 +396,7 @@ impl ServoFeedback {
 /// bus process started.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("BusStats.v2")]
+#[type_name("BusStats.v3")]
 pub struct BusStats {
     /// Sequence number and clock stamps; `input_time_ns` of the targets in the last target
     /// frame.
@@ -442,10 +442,15 @@ pub struct BusStats {
     /// frame that carries targets derived from it, once per input, reported in the cycle that
     /// sent that frame (index as `input_time_ns`); [`NOT_AVAILABLE_US`] in unused slots. `[µs]`
     pub input_to_wire_us: [u32; INPUTS_PER_STATS],
+    /// The servos the bus has marked offline (failed reads in a row; probed at a low rate,
+    /// re-initialised when they answer), bit `i` for servo index `i` (`leg * 5 + joint`). `[-]`
+    pub offline_mask: u32,
     /// What the bus is doing with the servos, a [`BusState`] code. `[code]`
     pub state: u8,
+    /// Number of servos offline (the bits of `offline_mask`). `[1]`
+    pub servos_offline: u8,
     /// Always zero. `[-]`
-    pub reserved: [u8; 7],
+    pub reserved: [u8; 2],
 }
 
 /// Inputs one [`BusStats`] sample reports (a bus cycle carries one or two at most at the
@@ -476,7 +481,9 @@ impl Default for BusStats {
             cycle_time_mean_us: 0.0,
             input_to_wire_us: [NOT_AVAILABLE_US; INPUTS_PER_STATS],
             state: BusState::Waiting.code(),
-            reserved: [0; 7],
+            offline_mask: 0,
+            servos_offline: 0,
+            reserved: [0; 2],
         }
     }
 }
@@ -676,7 +683,7 @@ impl_message! {
     FootTargets => FootTargets, "FootTargets.v1";
     JointTargets => JointTargets, "JointTargets.v1";
     ServoFeedback => ServoFeedback, "ServoFeedback.v1";
-    BusStats => BusStats, "BusStats.v2";
+    BusStats => BusStats, "BusStats.v3";
     Heartbeat => Heartbeat, "Heartbeat.v1";
     LogLine => Log, "LogLine.v1";
 }
@@ -749,7 +756,9 @@ mod tests {
         assert_eq!(offset_of!(BusStats, input_time_ns), 120);
         assert_eq!(offset_of!(BusStats, cycle_time_last_us), 152);
         assert_eq!(offset_of!(BusStats, input_to_wire_us), 168);
-        assert_eq!(offset_of!(BusStats, state), 184);
+        assert_eq!(offset_of!(BusStats, offline_mask), 184);
+        assert_eq!(offset_of!(BusStats, state), 188);
+        assert_eq!(offset_of!(BusStats, servos_offline), 189);
         assert_eq!(offset_of!(Heartbeat, pid), 32);
         assert_eq!(offset_of!(Heartbeat, kind), 36);
     }

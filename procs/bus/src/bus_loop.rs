@@ -305,6 +305,14 @@ impl BusLoop {
             s.input_time_ns[i] = r.input_time_ns[i];
             s.input_to_wire_us[i] = u32::try_from(lat / 1000).unwrap_or(NOT_AVAILABLE_US - 1);
         }
+        let mut mask = 0u32;
+        for (i, st) in self.sched.servos().enumerate().take(32) {
+            if st.health == crate::schedule::ServoHealth::Offline {
+                mask |= 1 << i;
+            }
+        }
+        s.offline_mask = mask;
+        s.servos_offline = mask.count_ones() as u8;
         s.state = if self.link_down {
             BusState::LinkDown
         } else {

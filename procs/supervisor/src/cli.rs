@@ -499,6 +499,13 @@ pub fn status_table(s: &StatusReport) -> String {
             fmt_opt(b.latency_p99_ms, 1, " ms"),
             fault_text(faults, &b.faults)
         );
+        if !b.servos_offline.is_empty() {
+            let _ = writeln!(
+                out,
+                "bus: servos offline (probed, re-initialised when they answer): {:?}; the gait is not stopped by the bus, see docs/RELIABILITY.md",
+                b.servos_offline
+            );
+        }
     }
     if let Some(m) = &s.motion {
         let _ = writeln!(
@@ -788,6 +795,7 @@ mod tests {
                 latency_p50_ms: Some(12.3),
                 latency_p99_ms: Some(15.1),
                 faults: [("timeouts".to_owned(), 2), ("clamps".to_owned(), 0)].into(),
+                servos_offline: vec![7],
             }),
             motion: Some(MotionReport {
                 gait: "tripod".into(),

@@ -180,6 +180,9 @@ pub struct BusReport {
     pub latency_p99_ms: Option<f64>,
     /// Fault counters (CRC errors, timeouts, clamps, ...), name → count.
     pub faults: BTreeMap<String, u64>,
+    /// Bus IDs of the servos the bus has marked offline (docs/RELIABILITY.md).
+    #[serde(default)]
+    pub servos_offline: Vec<u8>,
 }
 
 /// Motion as last applied by gait (from its foot targets).

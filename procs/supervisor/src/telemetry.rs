@@ -417,7 +417,17 @@ impl Telemetry for IceoryxTelemetry {
         ] {
             faults.insert(k.to_owned(), v);
         }
+        let servos_offline = (0..32)
+            .filter(|i| s.offline_mask & (1 << i) != 0)
+            .map(|i: usize| {
+                self.joint_config
+                    .as_ref()
+                    .and_then(|c| c.get(i / JOINTS_PER_LEG)?.get(i % JOINTS_PER_LEG))
+                    .map_or(i as u8 + 1, |j| j.servo_id)
+            })
+            .collect();
         Some(BusReport {
+            servos_offline,
             state: s
                 .state()
                 .map_or_else(|e| e.to_string(), |st| st.name().to_owned()),

@@ -21,7 +21,7 @@ use crate::node::TeleopNode;
 use crate::port_claim::PortClaim;
 use crate::protocol::CommandLine;
 use crate::server::{bind_reuseport, CommandSink, Server, ServerSettings};
-use crate::status::{Status, LATENCY_WINDOW};
+use crate::status::{hold_while_servos_offline, Status, LATENCY_WINDOW};
 
 /// Arguments of `hexapod proc teleop`.
 #[derive(Debug, Clone, clap::Args)]
@@ -59,10 +59,13 @@ struct Publish {
     node: TeleopNode,
     last_ns: u64,
     send_errors: u64,
+    /// Servos the bus reports offline (see [`hold_while_servos_offline`]).
+    servos_offline: u8,
 }
 
 impl Publish {
-    fn send(&mut self, msg: TeleopCommand, input_ns: u64) {
+    fn send(&mut self, mut msg: TeleopCommand, input_ns: u64) {
+        hold_while_servos_offline(&mut msg, self.servos_offline);
         self.last_ns = input_ns;
         if self.publisher.publish(msg, input_ns).is_err() {
             self.send_errors += 1;
@@ -104,6 +107,7 @@ pub fn run(args: TeleopArgs) -> Result<(), NodeError> {
         node: TeleopNode::new(&cfg, args.demo),
         last_ns: 0,
         send_errors: 0,
+        servos_offline: 0,
     };
     let mut status = Status {
         feet: p.subscriber::<FootTargets>()?,
@@ -136,6 +140,15 @@ pub fn run(args: TeleopArgs) -> Result<(), NodeError> {
     let now = hexapod_node::clock::now_ns;
     let mut next_claim_ns = 0u64;
     p.run_until_stopped(|t, wait, health| {
+        let offline = status.servos_offline();
+        if offline != sink.servos_offline {
+            if offline > 0 {
+                tracing::warn!(servos = offline, "servos offline: walking stopped, holding");
+            } else {
+                tracing::info!("every servo back: walking allowed again");
+            }
+            sink.servos_offline = offline;
+        }
         let next = sink.node.next_tick_ns();
         let wait = wait.min(std::time::Duration::from_nanos(next.saturating_sub(t)));
         if let Err(e) = server.poll(wait, &now, &mut sink, &mut status) {

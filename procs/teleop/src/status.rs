@@ -26,7 +26,31 @@ pub(crate) struct Status {
 /// Latency samples kept for the percentiles (about 5 s of bus cycles).
 pub(crate) const LATENCY_WINDOW: usize = 512;
 
+/// The safety rule for a servo that is offline (docs/RELIABILITY.md): while the bus reports
+/// one, every command teleop publishes asks for zero walking velocity (body pose and gait
+/// kept), so the gait decelerates within its acceleration limit, settles its feet and
+/// stands, holding; the client drives again once every servo is back. Returns whether the
+/// command was changed.
+pub(crate) fn hold_while_servos_offline(
+    msg: &mut shm_types::TeleopCommand,
+    servos_offline: u8,
+) -> bool {
+    if servos_offline == 0 {
+        return false;
+    }
+    let m = &mut msg.motion;
+    let moving = m.vx != 0.0 || m.vy != 0.0 || m.yaw_rate != 0.0;
+    (m.vx, m.vy, m.yaw_rate) = (0.0, 0.0, 0.0);
+    moving
+}
+
 impl Status {
+    /// Servos the bus reports offline (its latest statistics).
+    pub(crate) fn servos_offline(&mut self) -> u8 {
+        self.drain();
+        self.last_bus.map_or(0, |b| b.servos_offline)
+    }
+
     fn drain(&mut self) {
         if let Ok(Some(f)) = ipc::latest(&self.feet) {
             self.last_feet = Some(f);
@@ -84,6 +108,12 @@ impl StatusSource for Status {
                     line.faults
                         .push(format!("{} bus rule violations", b.rule_violations));
                 }
+                if b.servos_offline > 0 {
+                    line.faults.push(format!(
+                        "{} servos offline: walking stopped, holding",
+                        b.servos_offline
+                    ));
+                }
             }
             None => line.faults.push("no statistics from the bus".into()),
         }
@@ -104,5 +134,28 @@ impl StatusSource for Status {
             .last_command
             .is_none_or(|(_, t)| now_ns.saturating_sub(t) > self.watchdog_ns);
         line
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn walking_stops_while_a_servo_is_offline_and_the_pose_is_kept() {
+        let mut msg = shm_types::TeleopCommand::default();
+        msg.motion.vx = 0.06;
+        msg.motion.yaw_rate = 0.2;
+        msg.motion.height = 0.08;
+        let before = msg;
+        assert!(!hold_while_servos_offline(&mut msg, 0));
+        assert_eq!(msg, before);
+        assert!(hold_while_servos_offline(&mut msg, 1));
+        assert_eq!(
+            (msg.motion.vx, msg.motion.vy, msg.motion.yaw_rate),
+            (0.0, 0.0, 0.0)
+        );
+        assert_eq!(msg.motion.height, 0.08);
+        assert!(!hold_while_servos_offline(&mut msg, 1), "already standing");
     }
 }

@@ -237,6 +237,8 @@ pub fn bus_stats_json(b: &BusStats) -> serde_json::Value {
         "cycle_time_max_us": b.cycle_time_max_us,
         "cycle_time_mean_us": b.cycle_time_mean_us,
         "inputs_superseded": b.inputs_superseded,
+        "offline_mask": b.offline_mask,
+        "servos_offline": b.servos_offline,
         "inputs": b
             .inputs_on_wire()
             .map(|(t, us)| json!({ "input_time_ns": t, "input_to_wire_us": us }))

@@ -451,6 +451,8 @@ fn schemas() -> BTreeMap<&'static str, Vec<u8>> {
         "cycle_time_us",
         "cycle_time_max_us",
         "inputs_superseded",
+        "offline_mask",
+        "servos_offline",
     ] {
         bus.push((k, int()));
     }

@@ -97,11 +97,13 @@ mod rules {
             assert_eq!(s.servos, (1..=30).collect::<Vec<u8>>(), "{name}");
             assert!(s.cycles >= 70, "{name}: {s}");
             // Back-to-back cycles, once the motors are on (the cycle that switches them on
-            // is longer): thesis, 30 target writes and two reads: 10.18 ms; sync, one sync
-            // write and one sync read of 30 positions: 5.84 ms.
+            // is longer): thesis, 30 target writes and two reads: 10.18 ms, and 10.22 ms as
+            // the median since one cycle in five also reads a servo's motor enable (the
+            // brown-out check, docs/RELIABILITY.md); sync, one sync write and one sync read
+            // of 30 positions: 5.84 ms.
             let c = s.cycle.unwrap();
             let want = if config_of(name).is_some() {
-                10_180
+                10_220
             } else {
                 5_840
             };

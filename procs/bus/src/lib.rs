@@ -167,6 +167,21 @@
 //! pseudo-terminal, a re-enumerated USB adapter). After a reopen the servos are
 //! re-initialised: a cycle of targets, then motor enable (`Scheduler::reinitialise`).
 
+//!
+//! # Servo health
+//!
+//! The scheduler keeps a health table ([`schedule::ServoHealth`] in each
+//! [`schedule::ServoState`]): a servo whose reads fail `offline_after` times in a row (3) is
+//! offline: left out of the read rotation and the sync read, so the cycle does not wait for
+//! it, and probed with one position read every `probe_every` cycles (10). When it answers it
+//! is re-initialised by [`schedule::Scheduler::reinit_frames`] (its current target, then
+//! motor enable; the one place to extend). While the motors run, one servo's motor enable is
+//! read every `enable_check_every` cycles (5): a 0 is a reset (a brown-out) and every servo is
+//! re-initialised. If no servo answers at all the line is at fault: nobody is left out, and
+//! the link-down handling above takes over. Offline servos are published in
+//! `BusStats.offline_mask` and `ServoFeedback.link`; teleop then stops walking (see
+//! docs/RELIABILITY.md).
+
 pub mod bus_loop;
 pub mod cli;
 pub mod handoff;

@@ -502,7 +502,7 @@ pub fn status_table(s: &StatusReport) -> String {
         if !b.servos_offline.is_empty() {
             let _ = writeln!(
                 out,
-                "bus: servos offline (probed, re-initialised when they answer): {:?}; the gait is not stopped by the bus, see docs/RELIABILITY.md",
+                "bus: servos offline (probed, re-initialised when they answer): {:?}; teleop stops walking until they are back (docs/RELIABILITY.md)",
                 b.servos_offline
             );
         }

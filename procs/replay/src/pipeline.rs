@@ -391,8 +391,9 @@ mod tests {
         let b = record(&log, &cfg, &Options::default()).unwrap();
         assert_eq!(a.trace_text(), b.trace_text());
         assert!(a.end_us >= 300_000);
-        // The protocol-version probe, then 5.84 ms sync cycles (sync write + sync read).
-        assert!((48..=53).contains(&a.stats.cycles), "{:?}", a.stats);
+        // The protocol-version probe, then 5.84 ms sync cycles (sync write + sync read),
+        // one in five with a motor-enable read after them (the brown-out check).
+        assert!((44..=53).contains(&a.stats.cycles), "{:?}", a.stats);
         let s = a.check();
         assert!(s.passed(), "{s}");
         assert!(s.line_faults.is_empty(), "{s}");

@@ -69,6 +69,15 @@ pub struct SchedulerState {
     pub resume_counts_per_us: f64,
     /// Per servo (bus order) while it ramps: the last value written and when, µs.
     pub ramp: Vec<Option<(u16, u64)>>,
+    /// Per servo (bus order): the next step of its re-initialisation, if one is due.
+    #[serde(default)]
+    pub reinit_steps: Vec<Option<u8>>,
+    /// Rotation cursors of the probes and the motor-enable checks.
+    #[serde(default)]
+    pub probe_cursor: usize,
+    /// See `probe_cursor`.
+    #[serde(default)]
+    pub check_cursor: usize,
 }
 
 /// An echo the old bus was still waiting for.
@@ -154,6 +163,9 @@ impl Scheduler {
             resume: self.resume,
             resume_counts_per_us: self.resume_counts_per_us,
             ramp: self.ramp[..n].to_vec(),
+            reinit_steps: self.servos[..n].iter().map(|s| s.reinit_step).collect(),
+            probe_cursor: self.probe_cursor,
+            check_cursor: self.check_cursor,
         })
     }
 
@@ -206,6 +218,11 @@ impl Scheduler {
         self.cycle_index = s.cycle_index;
         self.prev_cycle_start = s.prev_cycle_start_us;
         self.reinit = s.reinit;
+        for (slot, step) in self.servos[..n].iter_mut().zip(&s.reinit_steps) {
+            slot.reinit_step = *step;
+        }
+        self.probe_cursor = s.probe_cursor % n;
+        self.check_cursor = s.check_cursor % n;
         for (dst, e) in self.echoes.iter_mut().zip(&s.echoes) {
             dst.bytes[..e.owed.len()].copy_from_slice(&e.owed);
             dst.len = e.owed.len() as u8;

@@ -94,7 +94,6 @@ impl FrameKind {
             FrameKind::Target(_) => 12,
             FrameKind::MotorEnable(_) => 11,
             FrameKind::Gain { .. } => 14,
-            FrameKind::ReadPosition | FrameKind::ReadCurrent | FrameKind::ReadProtocol => 10,
             FrameKind::ReadPosition
             | FrameKind::ReadCurrent
             | FrameKind::ReadProtocol

@@ -305,6 +305,14 @@ impl BusLoop {
             s.input_time_ns[i] = r.input_time_ns[i];
             s.input_to_wire_us[i] = u32::try_from(lat / 1000).unwrap_or(NOT_AVAILABLE_US - 1);
         }
+        let mut mask = 0u32;
+        for (i, st) in self.sched.servos().enumerate().take(32) {
+            if st.health == crate::schedule::ServoHealth::Offline {
+                mask |= 1 << i;
+            }
+        }
+        s.offline_mask = mask;
+        s.servos_offline = mask.count_ones() as u8;
         s.state = if self.link_down {
             BusState::LinkDown
         } else {
@@ -340,7 +348,9 @@ impl BusLoop {
                 f.target[i] = t;
             }
             f.error[i] = st.error;
-            f.link[i] = if st.consecutive_timeouts > 0 {
+            f.link[i] = if st.health == crate::schedule::ServoHealth::Offline {
+                LinkState::Offline
+            } else if st.consecutive_timeouts > 0 {
                 LinkState::Timeout
             } else if st.last_response_us.is_some() {
                 LinkState::Online
@@ -542,7 +552,15 @@ mod tests {
         }
         assert!(!lp.link_down());
         assert_eq!(lp.stats().state(), Ok(BusState::Running));
-        assert_eq!(motor_enables(&ev), 30, "every servo re-enabled once");
+        // Every servo once by the re-enabling of the whole bus; a servo the outage had
+        // marked offline and that answers afterwards is re-initialised once more on its own
+        // (Scheduler::reinit_frames: target, then motor enable; harmless to a running servo).
+        let enables = motor_enables(&ev);
+        assert!((30..=30 + 2 * 5).contains(&enables), "{enables}");
+        assert!(lp
+            .scheduler()
+            .servos()
+            .all(|s| s.health != crate::schedule::ServoHealth::Offline));
         assert_eq!(lp.counters().reopens, 1);
     }
 }

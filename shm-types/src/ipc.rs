@@ -457,6 +457,15 @@ impl<S: Service, M: Message> StampedPublisher<S, M> {
     pub fn last_seq(&self) -> u64 {
         self.sequencer.last()
     }
+
+    /// Connects the subscribers that appeared since the last sample and hands them the
+    /// history (iceoryx2 does this only when its publisher acts), so a reader that starts
+    /// while this publisher idles still gets the newest sample. Returns whether every
+    /// connection succeeded.
+    pub fn update_connections(&self) -> bool {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        self.publisher.update_connections().is_ok()
+    }
 }
 
 /// Period of every process's heartbeat, ns (the supervisor's readiness and liveness signal).

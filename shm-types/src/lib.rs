@@ -3,7 +3,7 @@
 //! The controller is a set of OS processes that exchange fixed-size samples through iceoryx2
 //! shared memory (ARCHITECTURE.md sections 3 and 10). This crate is the contract between them:
 //!
-//! - [`messages`]: the six message types, each `#[repr(C)]`, `Copy`, fixed-size,
+//! - [`messages`]: the message types, each `#[repr(C)]`, `Copy`, fixed-size,
 //!   `ZeroCopySend`, with a versioned type name (`"JointTargets.v1"`), a unit in every field's
 //!   documentation and a compile-time size assertion; enumerations travel as `u8` codes
 //!   ([`codes`]) and decode with `TryFrom`, so a bad byte is an error, never undefined
@@ -109,9 +109,10 @@ pub use codes::{
     UnknownCode, UnknownGait,
 };
 pub use messages::{
-    clamp, BusStats, FootTargets, Heartbeat, JointTargets, LogLine, Message, Motion, Pose2,
-    Sequencer, ServoFeedback, Stamp, TeleopCommand, Twist2, INPUTS_PER_STATS, JOINTS_PER_LEG, LEGS,
-    LOG_TARGET_BYTES, LOG_TEXT_BYTES, NOT_AVAILABLE_US, SERVOS,
+    clamp, gait_flags, gait_leg, gait_role, BusStats, FootTargets, GaitLegState, GaitState,
+    Heartbeat, JointTargets, LogLine, Message, Motion, Pose2, Sequencer, ServoFeedback, Stamp,
+    TeleopCommand, Twist2, INPUTS_PER_STATS, JOINTS_PER_LEG, LEGS, LOG_TARGET_BYTES,
+    LOG_TEXT_BYTES, NOT_AVAILABLE_US, SERVOS,
 };
 pub use names::{
     event_service_name, service_name, suffix, Instance, InstanceNameError, ServiceNameBuf, Topic,

@@ -299,6 +299,200 @@ impl FootTargets {
     }
 }
 
+/// The hand-over roles of a [`GaitState`] sample (its `role` field).
+pub mod gait_role {
+    /// The state after a step of the gait process that is driving (published every step).
+    pub const ACTIVE: u8 = 0;
+    /// The last state of a gait process that is stopping (SIGTERM during a swap): the process
+    /// that takes over continues from exactly this state.
+    pub const FINAL: u8 = 1;
+    /// A gait process that stands by to take over (a swap candidate); its other fields are
+    /// zero.
+    pub const STANDBY: u8 = 2;
+}
+
+/// Bits of [`GaitLegState::flags`].
+pub mod gait_leg {
+    /// The foot is in the air (a swing).
+    pub const SWING: u8 = 1 << 0;
+    /// Lift-off is at the end of this step: the foot is still down.
+    pub const LIFTING: u8 = 1 << 1;
+    /// The leg passes a swing slot with its foot down.
+    pub const SKIPPING: u8 = 1 << 2;
+    /// The leg has lifted in the present gait's timing since the last gait switch.
+    pub const RETIMED: u8 = 1 << 3;
+}
+
+/// Bits of [`GaitState::flags`].
+pub mod gait_flags {
+    /// The gait clock runs.
+    pub const WALKING: u8 = 1 << 0;
+    /// The last step ran under the teleop watchdog.
+    pub const STALE: u8 = 1 << 1;
+    /// `last_valid` holds the last valid planner command.
+    pub const LAST_VALID: u8 = 1 << 2;
+    /// `command` holds the last teleop command received.
+    pub const COMMAND: u8 = 1 << 3;
+    /// A gait switch is pending (`pending_gait`, `pending_waited_s`).
+    pub const PENDING: u8 = 1 << 4;
+    /// The pending switch gave up re-timing and stops the robot to switch.
+    pub const PENDING_STOPPING: u8 = 1 << 5;
+    /// A step has been taken (`last_step_ns` is valid).
+    pub const STEPPED: u8 = 1 << 6;
+}
+
+/// One leg of a [`GaitState`]: the planner's per-leg state, in the ground-aligned frame N
+/// under the body centre (gait crate documentation, "Frames").
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("GaitLegState.v1")]
+pub struct GaitLegState {
+    /// Foot position in N, horizontal `[x, y]`. `[m]`
+    pub p: [f64; 2],
+    /// Foot velocity in N. `[m/s]`
+    pub v: [f64; 2],
+    /// Foot acceleration in N. `[m/s²]`
+    pub a: [f64; 2],
+    /// Landing point of the current swing in N. `[m]`
+    pub target: [f64; 2],
+    /// Foot above the ground. `[m]`
+    pub z: f64,
+    /// Highest point of the current swing above the ground. `[m]`
+    pub peak: f64,
+    /// Whole duration of the current swing. `[s]`
+    pub swing_duration: f64,
+    /// Time left in the current swing at the start of the next step. `[s]`
+    pub swing_left: f64,
+    /// Time on the ground since the last touchdown. `[s]`
+    pub down_for: f64,
+    /// Time until the next lift-off in the old gait's timing (gait switch). `[s]`
+    pub old_next: f64,
+    /// Stance after the last old-gait swing of a gait switch. `[s]`
+    pub old_final_stance: f64,
+    /// Duration of the stance the current swing lands into. `[s]`
+    pub stance_plan: f64,
+    /// Lift and placement time of the current swing. `[s]`
+    pub lift_time: f64,
+    /// Phase offset of the leg: leg phase = clock phase + offset (mod 1). `[1]`
+    pub offset: f64,
+    /// Swing slots still to pass with the foot down (gait switch). `[1]`
+    pub skip_slots: u32,
+    /// Lift-offs still to take in the old gait's timing (gait switch). `[1]`
+    pub old_lifts: u32,
+    /// Bits of [`gait_leg`]. `[bits]`
+    pub flags: u8,
+    /// Always zero. `[-]`
+    pub reserved: [u8; 7],
+}
+
+/// The gait planner's whole state after a step, gait -> the gait process that takes over
+/// (`hexapod/<instance>/gait/state`).
+///
+/// Published by the driving gait process after every step (`role` [`gait_role::ACTIVE`]) and
+/// once more when it stops for a swap ([`gait_role::FINAL`]); a swap candidate announces
+/// itself with [`gait_role::STANDBY`]. A process that imports it continues bit for bit (the
+/// hand-over rules are in the gait crate's `handover` module).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("GaitState.v1")]
+pub struct GaitState {
+    /// Sequence number and clock stamps; `input_time_ns` of the command in use.
+    pub stamp: Stamp,
+    /// When the last step was taken (CLOCK_MONOTONIC). `[ns]`
+    pub last_step_ns: u64,
+    /// When the next periodic step is due (CLOCK_MONOTONIC). `[ns]`
+    pub next_tick_ns: u64,
+    /// Sequence number of the last `FootTargets` published. `[1]`
+    pub feet_seq: u64,
+    /// Gait clock phase, fraction of the cycle in [0, 1). `[1]`
+    pub phase: f64,
+    /// Body twist applied to the stance feet. `[m/s, rad/s]`
+    pub twist: Twist2,
+    /// Odometry pose. `[m, rad]`
+    pub odometry: Pose2,
+    /// Tracked body pose `[height, yaw, pitch, roll]`. `[m, rad]`
+    pub pose: [f64; 4],
+    /// Rates of the tracked body pose. `[m/s, rad/s]`
+    pub pose_rate: [f64; 4],
+    /// Stance time of the gait switched from while a switch is under way (0 otherwise). `[s]`
+    pub transition_stance: f64,
+    /// Cycle time of the gait switched from while a switch is under way. `[s]`
+    pub transition_cycle: f64,
+    /// Share of the commanded twist a switch under way was planned for. `[1]`
+    pub transition_speed: f64,
+    /// Time the pending switch has waited. `[s]`
+    pub pending_waited_s: f64,
+    /// The last valid planner command (velocity and pose; its gait in `last_valid_gait`).
+    pub last_valid: Motion,
+    /// The last teleop command received (with its stamps: the watchdog runs on).
+    pub command: TeleopCommand,
+    /// The six legs.
+    pub legs: [GaitLegState; LEGS],
+    /// Operating-system process id of the publisher. `[-]`
+    pub pid: u32,
+    /// Hand-over role, one of [`gait_role`]. `[code]`
+    pub role: u8,
+    /// Gait in use, a [`Gait`] code. `[code]`
+    pub gait: u8,
+    /// Gait of `last_valid`, a [`Gait`] code. `[code]`
+    pub last_valid_gait: u8,
+    /// Gait of a pending switch, a [`Gait`] code. `[code]`
+    pub pending_gait: u8,
+    /// Bits of [`gait_flags`]. `[bits]`
+    pub flags: u8,
+    /// Always zero. `[-]`
+    pub reserved: [u8; 7],
+}
+
+impl GaitState {
+    /// True when every number is finite.
+    pub fn is_finite(&self) -> bool {
+        let t = &self.twist;
+        let o = &self.odometry;
+        let globals = [
+            self.phase,
+            t.vx,
+            t.vy,
+            t.yaw_rate,
+            o.x,
+            o.y,
+            o.yaw,
+            self.transition_stance,
+            self.transition_cycle,
+            self.transition_speed,
+            self.pending_waited_s,
+        ];
+        globals.iter().all(|v| v.is_finite())
+            && self
+                .pose
+                .iter()
+                .chain(&self.pose_rate)
+                .all(|v| v.is_finite())
+            && self.last_valid.is_finite()
+            && self.command.is_finite()
+            && self.legs.iter().all(|l| {
+                [
+                    l.z,
+                    l.peak,
+                    l.swing_duration,
+                    l.swing_left,
+                    l.down_for,
+                    l.old_next,
+                    l.old_final_stance,
+                    l.stance_plan,
+                    l.lift_time,
+                    l.offset,
+                ]
+                .iter()
+                .chain(&l.p)
+                .chain(&l.v)
+                .chain(&l.a)
+                .chain(&l.target)
+                .all(|v| v.is_finite())
+            })
+    }
+}
+
 /// Bits of [`JointTargets::clamp_flags`]: what the IK of a leg had to clamp.
 pub mod clamp {
     /// Joint Θ(i+1) was clamped to its limit: `JOINT[i]`, i in 0..5.
@@ -679,6 +873,7 @@ impl_message! {
     BusStats => BusStats, "BusStats.v2";
     Heartbeat => Heartbeat, "Heartbeat.v1";
     LogLine => Log, "LogLine.v1";
+    GaitState => GaitState, "GaitState.v1";
 }
 
 // Layout: the sizes are part of the wire contract between processes. A change here must bump
@@ -713,6 +908,8 @@ assert_layout! {
     BusStats: size 192, align 8, last reserved;
     Heartbeat: size 40, align 8, last reserved;
     LogLine: size 256, align 8, last text;
+    GaitLegState: size 160, align 8, last reserved;
+    GaitState: size 1328, align 8, last reserved;
 }
 
 #[cfg(test)]

@@ -34,6 +34,8 @@ pub mod suffix {
     pub const HEARTBEAT: &str = "heartbeat";
     /// Suffix of the [`LogLine`](crate::LogLine) service.
     pub const LOG: &str = "log";
+    /// Suffix of the [`GaitState`](crate::GaitState) service.
+    pub const GAIT_STATE: &str = "gait/state";
 }
 
 /// One publish-subscribe topic of the process graph; each has one message type.
@@ -53,11 +55,13 @@ pub enum Topic {
     Heartbeat,
     /// [`LogLine`](crate::LogLine), every process -> web (the Foxglove `/log` channel, MCAP).
     Log,
+    /// [`GaitState`](crate::GaitState), gait -> the gait process taking over (swap).
+    GaitState,
 }
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 7] = [
+    pub const ALL: [Topic; 8] = [
         Topic::TeleopCommand,
         Topic::FootTargets,
         Topic::JointTargets,
@@ -65,6 +69,7 @@ impl Topic {
         Topic::BusStats,
         Topic::Heartbeat,
         Topic::Log,
+        Topic::GaitState,
     ];
 
     /// The service name suffix, one of [`suffix`].
@@ -77,6 +82,7 @@ impl Topic {
             Topic::BusStats => suffix::BUS_STATS,
             Topic::Heartbeat => suffix::HEARTBEAT,
             Topic::Log => suffix::LOG,
+            Topic::GaitState => suffix::GAIT_STATE,
         }
     }
 }

@@ -59,16 +59,21 @@ impl Topic {
         match self {
             Topic::TeleopCommand | Topic::FootTargets | Topic::JointTargets => CONTROL,
             Topic::ServoFeedback => CONTROL,
+            // The driving gait process and its swap candidate; the candidate drains every
+            // millisecond while it stands by, the driver every step.
+            Topic::GaitState => CONTROL,
             // Every cycle's statistics must reach a reader that drains a few times a second.
             Topic::BusStats => PubSubQos {
                 subscriber_max_buffer_size: 256,
                 ..CONTROL
             },
             // One publisher per process, plus overlap while one is swapped or restarted.
+            // Subscribers: the supervisor, observers, and a standing-by swap candidate that
+            // watches for its predecessor's `Stopping` beat (ik).
             Topic::Heartbeat => PubSubQos {
                 subscriber_max_buffer_size: 64,
                 max_publishers: 16,
-                max_subscribers: 4,
+                max_subscribers: 8,
                 max_nodes: 24,
                 ..CONTROL
             },

@@ -129,6 +129,7 @@
 pub mod cli;
 mod command;
 mod config;
+pub mod handover;
 mod motion;
 pub mod node;
 mod params;
@@ -145,8 +146,8 @@ pub use motion::{wrap_angle, BodyTwist, Displacement, Pose2};
 pub use node::{foot_targets, GaitNode, GaitNodeCounters};
 pub use params::{GaitParams, ParamError};
 pub use planner::{
-    GaitCounters, GaitError, GaitOutput, GaitPlanner, StepFlags, EXCURSION, MAX_DT,
-    SETTLE_TOLERANCE, SWITCH_PATIENCE,
+    GaitCounters, GaitError, GaitOutput, GaitPlanner, HandoverError, StepFlags, EXCURSION,
+    GROUND_TOLERANCE, MAX_DT, SETTLE_TOLERANCE, SWITCH_PATIENCE,
 };
 pub use pose::BodyPose;
 

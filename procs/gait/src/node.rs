@@ -17,9 +17,12 @@
 //! planner is then commanded zero velocity, which it reaches within its acceleration limit,
 //! with the last body pose held.
 
-use shm_types::{FootTargets, Pose2, TeleopCommand, Twist2, LEGS};
+use shm_types::{gait_flags, FootTargets, GaitState, Pose2, TeleopCommand, Twist2, LEGS};
 
-use crate::{default_feet, GaitError, GaitOutput, GaitParams, GaitPlanner, MotionCommand};
+use crate::{
+    default_feet, BodyPose, GaitError, GaitOutput, GaitParams, GaitPlanner, HandoverError,
+    MotionCommand,
+};
 
 /// Counts of the node beside the planner's own.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -129,6 +132,95 @@ impl GaitNode {
     /// The planner (its counters, gait, last output).
     pub fn planner(&self) -> &GaitPlanner {
         &self.planner
+    }
+
+    /// The step period T_s, ns.
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// When the last step was taken, ns (`None` before the first).
+    pub fn last_step_ns(&self) -> Option<u64> {
+        self.last_step_ns
+    }
+
+    /// Writes the node's whole state (planner, last command, step times, watchdog) into `s`;
+    /// its stamp, pid, role and `feet_seq` are left as they are. No allocation.
+    pub fn save_state(&self, s: &mut GaitState) {
+        self.planner.save_state(s);
+        s.last_step_ns = self.last_step_ns.unwrap_or(0);
+        s.next_tick_ns = self.next_tick_ns;
+        let mut flags = s.flags & !(gait_flags::STALE | gait_flags::COMMAND | gait_flags::STEPPED);
+        if self.stale {
+            flags |= gait_flags::STALE;
+        }
+        if self.last_step_ns.is_some() {
+            flags |= gait_flags::STEPPED;
+        }
+        match self.last {
+            Some(c) => {
+                flags |= gait_flags::COMMAND;
+                s.command = c;
+            }
+            None => s.command = TeleopCommand::default(),
+        }
+        s.flags = flags;
+    }
+
+    /// Takes over the state `s` saved by another node of the same configuration: the next
+    /// step (at `s.next_tick_ns`, or on a changed command) continues exactly where that
+    /// node's would have.
+    ///
+    /// # Errors
+    /// [`HandoverError`] when the planner refuses the state; nothing changes then.
+    pub fn restore_state(&mut self, s: &GaitState) -> Result<(), HandoverError> {
+        self.planner.restore_state(s)?;
+        self.last = (s.flags & gait_flags::COMMAND != 0).then_some(s.command);
+        self.last_step_ns = (s.flags & gait_flags::STEPPED != 0).then_some(s.last_step_ns);
+        self.next_tick_ns = s.next_tick_ns;
+        self.stale = s.flags & gait_flags::STALE != 0;
+        Ok(())
+    }
+
+    /// Takes over `s` after a pause (its driver is gone and the bus held the targets of its
+    /// last step meanwhile): as [`GaitNode::restore_state`], then every motion stopped
+    /// ([`GaitPlanner::freeze`]) and the next step due at once, integrating one period (the
+    /// robot did not move in between).
+    ///
+    /// # Errors
+    /// As [`GaitNode::restore_state`].
+    pub fn resume_paused(&mut self, s: &GaitState, now_ns: u64) -> Result<(), HandoverError> {
+        self.restore_state(s)?;
+        self.planner.freeze();
+        self.last_step_ns = Some(now_ns.saturating_sub(self.period_ns));
+        self.next_tick_ns = now_ns;
+        Ok(())
+    }
+
+    /// Starts standing on `feet` (S0, m), e.g. forward kinematics of the last joint targets,
+    /// with `command` (the latest teleop command, if any) as the last command received: the
+    /// feet are taken to be under that command's pose (else the standing pose).
+    /// See [`GaitPlanner::resume_from_feet`].
+    pub fn resume_from_feet(
+        &mut self,
+        feet: &[nalgebra::Vector3<f64>; LEGS],
+        command: Option<&TeleopCommand>,
+    ) {
+        let c = command.filter(|c| c.is_finite() && c.gait().is_ok());
+        let pose = match c {
+            Some(c) => BodyPose {
+                height: c.motion.height,
+                yaw: c.motion.yaw,
+                pitch: c.motion.pitch,
+                roll: c.motion.roll,
+            },
+            None => BodyPose {
+                height: self.standing.height,
+                ..BodyPose::default()
+            },
+        };
+        self.planner.resume_from_feet(feet, pose);
+        self.last = c.copied();
     }
 
     fn step(&mut self, now_ns: u64) -> FootTargets {

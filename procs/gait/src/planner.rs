@@ -14,6 +14,9 @@ use crate::table::{swing_starts, LegPlace};
 use crate::Gait;
 use crate::LEGS;
 
+mod handover;
+pub use handover::{HandoverError, GROUND_TOLERANCE};
+
 /// A foot within this distance (m) of its default point counts as settled there.
 pub const SETTLE_TOLERANCE: f64 = 0.5e-3;
 
@@ -226,6 +229,9 @@ struct Leg {
     stance_plan: f64,
     /// Lift and placement time of the current swing, s.
     lift_time: f64,
+    /// Height of the current swing above the ground, m: `lift_height`, or where the foot was
+    /// when a restarted planner found it in the air ([`GaitPlanner::resume_from_feet`]).
+    peak: f64,
     /// Landing point of the current swing in N.
     target: [f64; 2],
     /// Phase offset: leg phase = global phase + offset (mod 1).
@@ -353,6 +359,7 @@ impl GaitPlanner {
                 retimed: true,
                 stance_plan: 0.0,
                 lift_time: params.lift_time,
+                peak: params.lift_height,
                 target: n,
                 offset: 0.0,
             }
@@ -691,7 +698,7 @@ impl GaitPlanner {
                     let remaining = t_left - dt;
                     let elapsed = leg.swing_duration - remaining;
                     let s = elapsed.min(remaining) / leg.lift_time;
-                    leg.z = self.params.lift_height * min_jerk(s);
+                    leg.z = leg.peak * min_jerk(s);
                 }
             } else {
                 // Stance (thesis 6.24–6.27, generalised to a planar rigid motion): the ground
@@ -795,6 +802,7 @@ impl GaitPlanner {
         leg.swing_left = left;
         leg.stance_plan = stance_plan;
         leg.lift_time = params.lift_time.min(0.5 * duration);
+        leg.peak = params.lift_height;
         leg.target = target;
     }
 
@@ -807,7 +815,8 @@ impl GaitPlanner {
         let cycle = self.cycle_time(self.gait);
         let half_stance = target.displacement(0.5 * self.stance_time(self.gait));
         let stance = self.stance_time(self.gait);
-        for leg in &mut self.legs {
+        // A foot still in the air (a restarted planner putting it down) keeps its swing.
+        for leg in self.legs.iter_mut().filter(|l| !l.swing) {
             let ph = frac_phase(self.phase + leg.offset);
             if ph >= beta - PHASE_EPS {
                 let remaining = (1.0 - ph) * cycle;

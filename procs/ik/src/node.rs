@@ -52,6 +52,17 @@ impl IkNode {
         ))
     }
 
+    /// Takes over the held angles of `joints` (the last joint targets of the IK process this
+    /// one replaces): the only state the IK has. A leg whose next target is refused then
+    /// holds what the bus holds, not the standing pose. Non-finite legs are ignored.
+    pub fn seed(&mut self, joints: &JointTargets) {
+        for (held, q) in self.hold.iter_mut().zip(&joints.angles) {
+            if q.iter().all(|a| a.is_finite()) {
+                held.0.copy_from_slice(q);
+            }
+        }
+    }
+
     /// Leg outcome counts.
     pub fn counters(&self) -> &IkCounters {
         &self.counters

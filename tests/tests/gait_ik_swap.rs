@@ -1,0 +1,339 @@
+//! Issue 14, deliverables 2 and 4 for gait and ik, and issue 13, defect 3: the gait and ik
+//! processes replaced while the robot walks, and gait killed with SIGKILL while it walks.
+//!
+//! - `a_killed_gait_resumes_where_the_feet_are`: `kill -9` of gait while the demo walks; the
+//!   supervisor restarts it, and the new gait resumes from the feet of ik's last joint
+//!   targets (forward kinematics) instead of the default feet. Asserted: no servo's target
+//!   changes between two writes across the restart by more than the largest change while
+//!   walking (before the fix: 9 servos jumped 9–25° in one cycle, walking moves ≤ 7.2°).
+//! - `gait_and_ik_are_swapped_three_times_each_while_a_client_walks`: the real remote client
+//!   walks a curve over TCP; `hexapod swap gait` and `hexapod swap ik` three times each.
+//!   Asserted per swap: make before break (new PID, old one gone, one entry), the trace
+//!   passes `trace check`, every servo got a target every cycle; around each swap no target
+//!   step larger than while walking, no TX gap longer than a normal cycle, and at most one
+//!   bus cycle that repeats the previous cycle's targets of all 30 servos.
+//!
+//! The figures (largest step, longest gap, repeated cycles per swap or restart) are printed
+//! for docs/RELIABILITY.md.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use hexapod_tests::{pid_alive, process, BusLog, System};
+
+const EXE: &str = env!("CARGO_BIN_EXE_hexapod-under-test");
+
+/// The planner's period (the default `gait.period_s`), µs.
+const GAIT_PERIOD_US: u64 = 10_000;
+
+/// Time after a swap or kill (and before a swap) in which the bus is watched, µs.
+const WINDOW_US: u64 = 1_000_000;
+
+/// Per bus cycle (starting at each write to servo 1): its start and the 30 targets (a
+/// servo not written in a cycle keeps its last target).
+fn cycles(log: &BusLog) -> Vec<(u64, [u16; 30])> {
+    let mut out: Vec<(u64, [u16; 30])> = Vec::new();
+    let mut cur: Option<(u64, [u16; 30])> = None;
+    let mut last = [0u16; 30];
+    for s in &log.targets {
+        if s.servo == 1 {
+            if let Some(c) = cur.take() {
+                last = c.1;
+                out.push(c);
+            }
+            cur = Some((s.t_us, last));
+        }
+        if let (Some((_, t)), 1..=30) = (&mut cur, s.servo) {
+            t[usize::from(s.servo - 1)] = s.counts;
+        }
+    }
+    out.extend(cur);
+    out
+}
+
+/// Figures of the bus in `[from, to)` µs: largest target step of a servo between two
+/// consecutive cycles per planner period (counts), longest gap between two host frames (µs), and the longest
+/// run of cycles whose 30 targets repeat the previous cycle's.
+#[derive(Debug, Clone, Copy, Default)]
+struct Figures {
+    step: u16,
+    gap_us: u64,
+    repeats: u32,
+}
+
+fn figures(log: &BusLog, cyc: &[(u64, [u16; 30])], from: u64, to: u64) -> Figures {
+    let mut f = Figures::default();
+    let mut run = 0;
+    for w in cyc.windows(2) {
+        // Cycles before every servo had a target are not compared.
+        if w[1].0 < from || w[1].0 >= to || w[0].1.contains(&0) {
+            continue;
+        }
+        // A cycle that came late spans more than one planner step: its change is counted
+        // per planner period (a slower cycle is never scaled up).
+        let dt = (w[1].0 - w[0].0).max(GAIT_PERIOD_US);
+        for k in 0..30 {
+            let d = u64::from(w[1].1[k].abs_diff(w[0].1[k]));
+            let per_period = (d * GAIT_PERIOD_US).div_ceil(dt);
+            f.step = f.step.max(u16::try_from(per_period).unwrap_or(u16::MAX));
+        }
+        if w[1].1 == w[0].1 {
+            run += 1;
+            f.repeats = f.repeats.max(run);
+        } else {
+            run = 0;
+        }
+    }
+    let tx: Vec<u64> = log
+        .trace
+        .records
+        .iter()
+        .filter(|r| r.dir == hexapod_bus::trace::Dir::Tx && r.t_us >= from && r.t_us < to)
+        .map(|r| r.t_us)
+        .collect();
+    f.gap_us = tx.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0);
+    f
+}
+
+fn deg(counts: u16) -> f64 {
+    f64::from(counts) * 360.0 / 48496.0
+}
+
+fn median_cycle_us(cyc: &[(u64, [u16; 30])]) -> u64 {
+    let mut d: Vec<u64> = cyc.windows(2).map(|w| w[1].0 - w[0].0).collect();
+    d.sort_unstable();
+    d.get(d.len() / 2).copied().unwrap_or(0)
+}
+
+#[test]
+fn a_killed_gait_resumes_where_the_feet_are() {
+    let mut sys = System::start(EXE, "sys-gaitkill", &["--demo", "square"]);
+    let up = sys
+        .wait_all_ready(Duration::from_secs(30))
+        .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));
+    let bus = process(&up, "bus").unwrap();
+    let bus_start = Instant::now() - Duration::from_secs_f64(bus["uptime_s"].as_f64().unwrap());
+    std::thread::sleep(Duration::from_secs(4));
+    let mut kills = Vec::new();
+    for n in 1..=3 {
+        let s = hexapod_tests::status(&sys).expect("status");
+        let gait_pid = process(&s, "gait").unwrap()["pid"].as_u64().unwrap() as u32;
+        let t = bus_start.elapsed().as_micros() as u64;
+        assert!(hexapod_tests::signal(gait_pid, "KILL"));
+        kills.push(t);
+        let t_kill = Instant::now();
+        let mut back = false;
+        while t_kill.elapsed() < Duration::from_secs(20) {
+            if let Some(s) = sys.wait_all_ready(Duration::from_millis(500)) {
+                let g = process(&s, "gait").unwrap();
+                if g["pid"].as_u64() != Some(u64::from(gait_pid)) && hexapod_tests::is_up(g) {
+                    back = true;
+                    break;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        assert!(
+            back,
+            "kill {n}: gait was not restarted:\n{}",
+            sys.log_text()
+        );
+        std::thread::sleep(Duration::from_secs(3));
+    }
+    assert!(hexapod_tests::signal(sys.pid(), "TERM"));
+    let exit = sys
+        .wait_exit(Duration::from_secs(30))
+        .unwrap_or_else(|| panic!("hexapod run did not stop:\n{}", sys.log_text()));
+    assert!(exit.success(), "exit {exit:?}:\n{}", sys.log_text());
+    let log_text = sys.log_text();
+    assert!(
+        log_text.matches("gait resumed").count() >= 3,
+        "the restarts did not resume:\n{log_text}"
+    );
+
+    let log = BusLog::read(&sys.trace).expect("trace");
+    let summary = log.check();
+    assert!(summary.passed(), "trace check:\n{summary}");
+    let cyc = cycles(&log);
+    // Walking, away from the kills (the demo walks from its start on).
+    let first = kills[0];
+    let walking = figures(&log, &cyc, 2_000_000, first);
+    assert!(walking.step > 0, "the robot did not walk");
+    for (n, &t) in kills.iter().enumerate() {
+        let f = figures(&log, &cyc, t, t + WINDOW_US);
+        eprintln!(
+            "gait kill {}: largest target step {} counts ({:.2} deg; walking {} counts, \
+             {:.2} deg), longest TX gap {} us, longest run of repeated cycles {}",
+            n + 1,
+            f.step,
+            deg(f.step),
+            walking.step,
+            deg(walking.step),
+            f.gap_us,
+            f.repeats
+        );
+        assert!(
+            f.step <= walking.step + walking.step / 10,
+            "kill {}: a target jumped {} counts ({:.1} deg) in one cycle (walking: {})",
+            n + 1,
+            f.step,
+            deg(f.step),
+            walking.step
+        );
+    }
+}
+
+#[test]
+fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
+    let mut sys = System::start(EXE, "sys-gaitswap", &["--duration", "23"]);
+    let up = sys
+        .wait_all_ready(Duration::from_secs(30))
+        .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));
+    let bus = process(&up, "bus").unwrap();
+    let bus_start = Instant::now() - Duration::from_secs_f64(bus["uptime_s"].as_f64().unwrap());
+    let script = sys.dir.path().join("walk.script");
+    std::fs::write(
+        &script,
+        "# seconds  fields\n1.0 height=0.07\n17.0 vx=0.04 yaw_rate=0.2\n",
+    )
+    .unwrap();
+    let remote_t0 = bus_start.elapsed().as_micros() as u64;
+    let remote = Command::new(EXE)
+        .arg("remote")
+        .arg(format!("127.0.0.1:{}", sys.port))
+        .arg("--script")
+        .arg(&script)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start the remote");
+    let mut guard = KillOnDrop(Some(remote.id()));
+
+    std::thread::sleep(Duration::from_secs(5));
+    let mut swaps = Vec::new();
+    for n in 0..6 {
+        let name = if n % 2 == 0 { "gait" } else { "ik" };
+        let before = hexapod_tests::status(&sys).expect("status");
+        let old = process(&before, name).unwrap()["pid"].as_u64().unwrap() as u32;
+        let t = bus_start.elapsed().as_micros() as u64;
+        let out = sys.command(&["swap", name, "--instance", &sys.instance]);
+        assert!(
+            out.status.success(),
+            "swap {n} of {name} failed: {}\n{}",
+            String::from_utf8_lossy(&out.stderr),
+            sys.log_text()
+        );
+        swaps.push((name, t, bus_start.elapsed().as_micros() as u64));
+        let after = hexapod_tests::status(&sys).expect("status");
+        let entries: Vec<_> = after["processes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|p| p["name"] == name)
+            .collect();
+        assert_eq!(entries.len(), 1, "swap {n}: {after}");
+        let new = entries[0]["pid"].as_u64().unwrap() as u32;
+        assert_ne!(new, old, "swap {n} kept the old {name}");
+        assert!(pid_alive(new), "swap {n}: the new {name} is not running");
+        assert!(
+            !pid_alive(old),
+            "swap {n}: the old {name} {old} is still there"
+        );
+        std::thread::sleep(Duration::from_millis(1500));
+    }
+    let out = remote.wait_with_output().expect("remote");
+    guard.0 = None;
+    let report =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "remote: {report}");
+    let status = sys
+        .wait_exit(Duration::from_secs(40))
+        .unwrap_or_else(|| panic!("hexapod run did not stop:\n{}", sys.log_text()));
+    assert!(status.success(), "exit {status:?}:\n{}", sys.log_text());
+    let log_text = sys.log_text();
+    assert_eq!(
+        log_text.matches("gait took over").count(),
+        3,
+        "every gait swap is a hand-over of the state:\n{log_text}"
+    );
+
+    let log = BusLog::read(&sys.trace).expect("trace");
+    let summary = log.check();
+    assert!(summary.passed(), "trace check:\n{summary}");
+    assert!(summary.every_servo_every_cycle(), "{summary}");
+    let cyc = cycles(&log);
+    let cycle_us = median_cycle_us(&cyc);
+    // Walking without a swap: from 2.5 s after the client's start (it walks from 1 s on) to
+    // the first swap.
+    let walking = figures(&log, &cyc, remote_t0 + 2_500_000, swaps[0].1);
+    assert!(walking.step > 0, "the robot did not walk");
+    eprintln!(
+        "walking: largest target step {} counts ({:.2} deg), longest TX gap {} us, \
+         repeated cycles {}, median cycle {cycle_us} us",
+        walking.step,
+        deg(walking.step),
+        walking.gap_us,
+        walking.repeats
+    );
+    // The longest TX gap of the whole walk away from every swap window.
+    let walk_end = remote_t0 + 17_000_000;
+    let mut outside_gap_us = walking.gap_us;
+    let mut from = swaps[0].2 + WINDOW_US;
+    for &(_, a, b) in &swaps[1..] {
+        let to = a.saturating_sub(WINDOW_US / 4);
+        if to > from {
+            outside_gap_us = outside_gap_us.max(figures(&log, &cyc, from, to).gap_us);
+        }
+        from = b + WINDOW_US;
+    }
+    if walk_end > from {
+        outside_gap_us = outside_gap_us.max(figures(&log, &cyc, from, walk_end).gap_us);
+    }
+    eprintln!("longest TX gap away from the swaps: {outside_gap_us} us");
+    for (n, &(name, a, b)) in swaps.iter().enumerate() {
+        let f = figures(&log, &cyc, a.saturating_sub(WINDOW_US / 4), b + WINDOW_US);
+        eprintln!(
+            "swap {} ({name}): largest target step {} counts ({:.2} deg), longest TX gap {} us, \
+             longest run of repeated cycles {}",
+            n + 1,
+            f.step,
+            deg(f.step),
+            f.gap_us,
+            f.repeats
+        );
+        assert!(
+            f.step <= walking.step + walking.step / 10,
+            "swap {} ({name}): a target jumped {} counts in one cycle (walking: {})",
+            n + 1,
+            f.step,
+            walking.step
+        );
+        // The bus never waits for gait or ik; its gaps are the machine's (a loaded 2-core
+        // VM shows 20-30 ms while walking): no longer than a cycle or than without a swap.
+        let normal = cycle_us.max(outside_gap_us);
+        assert!(
+            f.gap_us <= normal,
+            "swap {} ({name}): the bus sent nothing for {} us (normal: {normal} us)",
+            n + 1,
+            f.gap_us
+        );
+        assert!(
+            f.repeats <= 1,
+            "swap {} ({name}): {} cycles in a row repeated the targets",
+            n + 1,
+            f.repeats
+        );
+    }
+}
+
+/// Kills the client by PID when dropped before it was waited for.
+struct KillOnDrop(Option<u32>);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if let Some(pid) = self.0.filter(|&p| pid_alive(p)) {
+            hexapod_tests::signal(pid, "KILL");
+        }
+    }
+}

@@ -28,6 +28,8 @@
 //!                |  TeleopCommand
 //!                v
 //!              gait   (WaitSet interval, T_s = 10 ms; reads the latest command each step)
+//!                |  hexapod/main/gait/state                 GaitState (its whole state after
+//!                |                                          each step: for a swap successor)
 //!                |  hexapod/main/foot_targets               FootTargets
 //!                |  hexapod/main/foot_targets/event         wake-up, ik waits on it
 //!                v

@@ -118,6 +118,15 @@
 //! settles the feet, switches at the standstill and walks on
 //! ([`GaitCounters::gait_switch_stops`]).
 //!
+//! # Hand-over and restarts
+//!
+//! [`GaitPlanner::save_state`] / [`GaitPlanner::restore_state`] (and the node's
+//! [`GaitNode::save_state`] / [`GaitNode::restore_state`]) carry the whole state in a
+//! `shm_types::GaitState` message, so another process continues bit for bit;
+//! [`GaitPlanner::resume_from_feet`] starts standing on given feet (those of the last joint
+//! targets) instead of the default ones. The rules of a swap and of a restart are in
+//! [`handover`].
+//!
 //! # Bad input
 //!
 //! A command with a non-finite field or a non-positive height is rejected: the body ramps to

@@ -72,6 +72,13 @@
 //! old one keeps running untouched. Teleop's listening socket survives because teleop binds it
 //! with `SO_REUSEPORT`; the message services allow two publishers for the overlap.
 //!
+//! A candidate started while the old instance runs gets the old one's PID in
+//! `HEXAPOD_SWAP_FROM` ([`engine::Action::Spawn`]`::replaces`): gait and ik then stand by and take the old
+//! process's state over when it stops (gait: its `GaitState` published as `FINAL` at a step
+//! boundary; ik: its last joint targets, from its `Stopping` heartbeat on), so
+//! `hexapod swap gait` and `hexapod swap ik` neither gap nor jump (gait crate `handover`,
+//! ik crate `process`). Other processes ignore the variable.
+//!
 //! # Control protocol
 //!
 //! A Unix socket at `$XDG_RUNTIME_DIR/hexapod/<instance>.sock` (else

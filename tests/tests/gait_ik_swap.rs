@@ -188,7 +188,7 @@ fn a_killed_gait_resumes_where_the_feet_are() {
 
 #[test]
 fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
-    let mut sys = System::start(EXE, "sys-gaitswap", &["--duration", "23"]);
+    let mut sys = System::start(EXE, "sys-gaitswap", &[]);
     let up = sys
         .wait_all_ready(Duration::from_secs(30))
         .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));
@@ -197,7 +197,7 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
     let script = sys.dir.path().join("walk.script");
     std::fs::write(
         &script,
-        "# seconds  fields\n1.0 height=0.07\n17.0 vx=0.04 yaw_rate=0.2\n",
+        "# seconds  fields\n1.0 height=0.07\n25.0 vx=0.04 yaw_rate=0.2\n",
     )
     .unwrap();
     let remote_t0 = bus_start.elapsed().as_micros() as u64;
@@ -250,6 +250,7 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
     let report =
         String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "remote: {report}");
+    assert!(hexapod_tests::signal(sys.pid(), "TERM"));
     let status = sys
         .wait_exit(Duration::from_secs(40))
         .unwrap_or_else(|| panic!("hexapod run did not stop:\n{}", sys.log_text()));
@@ -280,7 +281,7 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
         walking.repeats
     );
     // The longest TX gap of the whole walk away from every swap window.
-    let walk_end = remote_t0 + 17_000_000;
+    let walk_end = remote_t0 + 25_000_000;
     let mut outside_gap_us = walking.gap_us;
     let mut from = swaps[0].2 + WINDOW_US;
     for &(_, a, b) in &swaps[1..] {

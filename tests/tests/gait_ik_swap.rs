@@ -159,8 +159,16 @@ fn a_killed_gait_resumes_where_the_feet_are() {
     assert!(summary.passed(), "trace check:\n{summary}");
     let cyc = cycles(&log);
     // Walking, away from the kills (the demo walks from its start on).
-    let first = kills[0];
-    let walking = figures(&log, &cyc, 2_000_000, first);
+    // The baseline is all the walking away from the kills: on a loaded machine gait is
+    // sometimes late and integrates two periods in one step, while walking too.
+    let mut walking = figures(&log, &cyc, 2_000_000, kills[0]);
+    for w in kills.windows(2) {
+        let f = figures(&log, &cyc, w[0] + WINDOW_US, w[1]);
+        walking.step = walking.step.max(f.step);
+    }
+    let end = cyc.last().map_or(0, |c| c.0);
+    let tail = figures(&log, &cyc, kills[kills.len() - 1] + WINDOW_US, end);
+    walking.step = walking.step.max(tail.step);
     assert!(walking.step > 0, "the robot did not walk");
     for (n, &t) in kills.iter().enumerate() {
         let f = figures(&log, &cyc, t, t + WINDOW_US);
@@ -283,18 +291,29 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
     // The longest TX gap of the whole walk away from every swap window.
     let walk_end = remote_t0 + 25_000_000;
     let mut outside_gap_us = walking.gap_us;
+    // On a loaded machine gait is sometimes late and integrates two periods in one step,
+    // while walking too: the step baseline is all the walking away from the swaps.
+    let mut away_step = walking.step;
     let mut from = swaps[0].2 + WINDOW_US;
     for &(_, a, b) in &swaps[1..] {
         let to = a.saturating_sub(WINDOW_US / 4);
         if to > from {
-            outside_gap_us = outside_gap_us.max(figures(&log, &cyc, from, to).gap_us);
+            let f = figures(&log, &cyc, from, to);
+            outside_gap_us = outside_gap_us.max(f.gap_us);
+            away_step = away_step.max(f.step);
         }
         from = b + WINDOW_US;
     }
     if walk_end > from {
-        outside_gap_us = outside_gap_us.max(figures(&log, &cyc, from, walk_end).gap_us);
+        let f = figures(&log, &cyc, from, walk_end);
+        outside_gap_us = outside_gap_us.max(f.gap_us);
+        away_step = away_step.max(f.step);
     }
-    eprintln!("longest TX gap away from the swaps: {outside_gap_us} us");
+    eprintln!(
+        "away from the swaps: longest TX gap {outside_gap_us} us, largest target step \
+         {away_step} counts ({:.2} deg)",
+        deg(away_step)
+    );
     for (n, &(name, a, b)) in swaps.iter().enumerate() {
         let f = figures(&log, &cyc, a.saturating_sub(WINDOW_US / 4), b + WINDOW_US);
         eprintln!(
@@ -307,11 +326,10 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
             f.repeats
         );
         assert!(
-            f.step <= walking.step + walking.step / 10,
-            "swap {} ({name}): a target jumped {} counts in one cycle (walking: {})",
+            f.step <= away_step + away_step / 10,
+            "swap {} ({name}): a target jumped {} counts in one cycle (walking: {away_step})",
             n + 1,
             f.step,
-            walking.step
         );
         // The bus never waits for gait or ik; its gaps are the machine's: on a loaded 2-core
         // VM plain walking shows up to 30 ms, so the gap is a printed figure (timing goals

@@ -172,13 +172,16 @@
 //! by hand from the architecture document, the spline against SciPy's not-a-knot spline to
 //! 1e-9, each profile's boundary conditions); `tests/firmware.rs` drives whole servos through
 //! the bus rules and runs property tests on random traffic and random register writes. The
-//! crate builds for `thumbv6m-none-eabi` (no `std`). Fuzz targets (cargo-fuzz) live in
-//! `fuzz/`, a separate workspace: `receiver` (the receivers of both directions and protocol
-//! versions on arbitrary bytes, and frames of every kind built from the input between
-//! garbage, all of which must come out), `register_write` (arbitrary writes as single frames
-//! or sync-write entries; rejected ones change nothing) and `servo` (arbitrary mixes of bus
-//! bytes, sync frames, control steps, polls and time; sync reads answered in their slot). On a stable toolchain:
-//! `cd servo-fw/fuzz && RUSTC_BOOTSTRAP=1 cargo fuzz run receiver -- -max_total_time=60`.
+//! crate builds for `thumbv6m-none-eabi` (no `std`). Fuzz targets (cargo-fuzz) live in the
+//! repository's `fuzz/`, a separate workspace, with their checks in `tests/fuzz-checks` (which
+//! `cargo test` also runs on the seeds and on seeded random inputs): `receiver` (the receivers
+//! of both directions and protocol versions on arbitrary bytes, and frames of every kind built
+//! from the input between garbage, all of which must come out), `register_write` (arbitrary
+//! writes as single frames or sync-write entries; rejected ones change nothing) and `servo`
+//! (arbitrary mixes of bus bytes, sync frames, control steps, polls and time; sync reads
+//! answered in their slot). On a stable toolchain:
+//! `cd fuzz && RUSTC_BOOTSTRAP=1 cargo fuzz run receiver corpus/receiver seeds/receiver`.
+//! Figures of the runs: docs/RELIABILITY.md.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 
 pub mod calibration;

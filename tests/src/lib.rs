@@ -372,6 +372,34 @@ impl BusLog {
     }
 }
 
+/// The longest time between two consecutive host frames of a trace and where it began:
+/// `(start of the pause, its length)`, µs.
+pub fn longest_tx_gap(log: &BusLog) -> (u64, u64) {
+    let tx: Vec<u64> = log
+        .trace
+        .records
+        .iter()
+        .filter(|r| r.dir == Dir::Tx)
+        .map(|r| r.t_us)
+        .collect();
+    tx.windows(2)
+        .map(|w| (w[0], w[1] - w[0]))
+        .max_by_key(|&(_, g)| g)
+        .unwrap_or((0, 0))
+}
+
+/// The longest time between two consecutive host frames that both lie in `[from, to)`, µs.
+pub fn longest_tx_gap_within(log: &BusLog, from: u64, to: u64) -> u64 {
+    let tx: Vec<u64> = log
+        .trace
+        .records
+        .iter()
+        .filter(|r| r.dir == Dir::Tx && r.t_us >= from && r.t_us < to)
+        .map(|r| r.t_us)
+        .collect();
+    tx.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0)
+}
+
 /// The iceoryx2 services of `instance` (names `hexapod/<instance>/...`) that exist now.
 /// After a clean stop the list is empty: no stale shared memory.
 pub fn instance_services(instance: &str) -> Vec<String> {

@@ -156,6 +156,26 @@ fn teleop_is_swapped_three_times_while_a_client_drives() {
         "a bus cycle took {} us:\n{summary}",
         cycle.max_us
     );
+    // Defect 7 of issue 13 (once, 101 ms without a host frame across a swap): the longest
+    // pause of the host's frames, where it was relative to the swaps, and the longest near
+    // one, for docs/RELIABILITY.md. A timing figure, printed, not asserted (beyond the
+    // cycle bound above).
+    let (gap_at, gap) = hexapod_tests::longest_tx_gap(&log);
+    let near_gap = swaps_us
+        .iter()
+        .map(|&(a, b)| hexapod_tests::longest_tx_gap_within(&log, a, b + SWAP_WINDOW_US))
+        .max()
+        .unwrap_or(0);
+    let from_swap: Vec<i64> = swaps_us
+        .iter()
+        .map(|&(a, _)| gap_at as i64 - a as i64)
+        .collect();
+    eprintln!(
+        "longest pause of host frames {gap} us at {gap_at} us (from each swap's start: \
+         {from_swap:?} us); longest within a swap: {near_gap} us; cycles {} (median {} us, \
+         max {} us)",
+        summary.cycles, cycle.median_us, cycle.max_us
+    );
 
     // Joint targets around the swaps change no more than while walking without one.
     let near_swap = |t: u64| {

@@ -462,6 +462,23 @@ mod tests {
 
     const GOOD: &str = r#"{"v":1,"seq":17,"vx":0.0356,"vy":0.0060,"yaw_rate":0.0,"height":0.070,"yaw":0.0,"pitch":0.0,"roll":0.0}"#;
 
+    /// Found by fuzzing (issue 13, fuzz/regressions/teleop_line/float-roundtrip): without
+    /// serde_json's `float_roundtrip` this yaw read back one ulp off, so the robot got another
+    /// number than the client sent.
+    #[test]
+    fn a_command_reads_back_exactly_as_written() {
+        let line = GOOD.replace(r#""yaw":0.0"#, r#""yaw":0.10323816843374063"#);
+        let ClientLine::Command(c) = parse_line(line.as_bytes(), &limits()).unwrap() else {
+            panic!("not a command")
+        };
+        assert_eq!(c.motion.yaw, 0.10323816843374063);
+        let again = command_line(&c);
+        assert_eq!(
+            parse_line(again.trim_end().as_bytes(), &limits()),
+            Ok(ClientLine::Command(c))
+        );
+    }
+
     #[test]
     fn the_architecture_example_parses() {
         let ClientLine::Command(c) = parse_line(GOOD.as_bytes(), &limits()).unwrap() else {

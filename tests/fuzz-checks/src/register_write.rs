@@ -2,14 +2,13 @@
 //! write is answered with error 3 and changes no register; an accepted one reads back. A
 //! write can also come as the servo's entry in a sync write (with another servo's entry
 //! around it): then it is never answered, and otherwise obeys the same rules.
-#![no_main]
 
-use libfuzzer_sys::fuzz_target;
 use servo_fw::protocol::{ErrorCode, Payload, Request, Response, SyncWriter, MAX_FRAME_LEN};
 use servo_fw::registers::{Register, RegisterValue};
 use servo_fw::{Calibration, FirmwareConfig, MemStorage, Servo};
 
-fuzz_target!(|data: &[u8]| {
+/// Runs one input; panics on a property violation (what the fuzzer looks for).
+pub fn check(data: &[u8]) {
     let config = FirmwareConfig {
         default_response_mode: servo_fw::ResponseMode::Always,
         ..FirmwareConfig::default()
@@ -106,4 +105,4 @@ fuzz_target!(|data: &[u8]| {
         let v = servo.control_step(t, 2048, None, None);
         assert!(v.is_finite());
     }
-});
+}

@@ -5,9 +5,7 @@
 //! rest describes frames (single requests, sync writes, sync reads) separated by garbage,
 //! built with the codec; every frame built must come out of the version-2 request receiver,
 //! in order, whatever garbage (false headers, sync access bytes) surrounds it.
-#![no_main]
 
-use libfuzzer_sys::fuzz_target;
 use servo_fw::protocol::{
     AnyRequest, Direction, Payload, ProtocolVersion, Receiver, Request, RequestFrame, Response,
     SyncRead, SyncWriter, MAX_FRAME_LEN,
@@ -114,7 +112,8 @@ fn structured(data: &[u8]) -> (Vec<u8>, Vec<Vec<u8>>) {
     (stream, frames)
 }
 
-fuzz_target!(|data: &[u8]| {
+/// Runs one input; panics on a property violation (what the fuzzer looks for).
+pub fn check(data: &[u8]) {
     let Some((&mode, rest)) = data.split_first() else {
         return;
     };
@@ -149,4 +148,4 @@ fuzz_target!(|data: &[u8]| {
         all_found || impostor,
         "lost a frame: want {want:02X?}, got {out:02X?}"
     );
-});
+}

@@ -2,9 +2,7 @@
 //! sync read, listing it or not), control steps and polls: no panic, the output stays finite
 //! and within the supply, the counters stay consistent, and a sync read that lists the servo
 //! is answered in its slot.
-#![no_main]
 
-use libfuzzer_sys::fuzz_target;
 use servo_fw::protocol::{
     sync_response_offset_us, sync_slot_us, ProtocolVersion, Response, SyncRead, SyncWriter,
     MAX_FRAME_LEN,
@@ -14,7 +12,8 @@ use servo_fw::{Baud, Calibration, FirmwareConfig, MemStorage, Persistent, Servo}
 
 const ID: u8 = 5;
 
-fuzz_target!(|data: &[u8]| {
+/// Runs one input; panics on a property violation (what the fuzzer looks for).
+pub fn check(data: &[u8]) {
     let Some((&flags, data)) = data.split_first() else {
         return;
     };
@@ -132,4 +131,4 @@ fuzz_target!(|data: &[u8]| {
             assert_eq!(c.sync_writes + c.sync_reads + c.sync_unlisted, 0);
         }
     }
-});
+}

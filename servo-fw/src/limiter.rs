@@ -40,6 +40,19 @@ use libm::sqrtf;
 /// (the rest is left for the PID's corrections).
 pub const DRIVE_BUDGET: f32 = 0.85;
 
+/// Time constant of the closing speed near the path, s: within a few degrees of the profile
+/// the reference closes the gap `e` at `e / CLOSE_TAU_S` instead of in one control step, so
+/// a small gap (a new target write, quantisation) does not make the reference chatter at
+/// ±`a_max` (each such pulse is `K_A·a_max` volts of feed-forward, about 4 V with the tuned
+/// gains, and a current pulse near the protection's limit).
+pub const CLOSE_TAU_S: f32 = 0.010;
+
+/// Time constant of the low-pass filter on the profile's speed, s. The linear profile's
+/// speed steps at every target write, by more the more irregular the writes are (a loaded
+/// host writes every 6–11 ms, late, bunched or repeated); unfiltered, each step is an
+/// acceleration pulse of the reference and of its feed-forward.
+pub const SPEED_TAU_S: f32 = 0.010;
+
 /// The limiter's settings (registers 26–28).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Limits {
@@ -105,6 +118,8 @@ pub struct Reference {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Limiter {
     r: Reference,
+    /// The profile's speed, low-pass filtered ([`SPEED_TAU_S`]), rad/s.
+    p_speed: f32,
 }
 
 impl Limiter {
@@ -120,6 +135,7 @@ impl Limiter {
                 position_rad,
                 ..Reference::default()
             },
+            p_speed: 0.0,
         }
     }
 
@@ -143,6 +159,7 @@ impl Limiter {
         if !(p_rad.is_finite() && p_speed.is_finite() && dt_s.is_finite() && dt_s > 0.0) {
             self.r.speed_rad_s = 0.0;
             self.r.accel_rad_s2 = 0.0;
+            self.p_speed = 0.0;
             return self.r;
         }
         if !limits.is_active() {
@@ -151,6 +168,7 @@ impl Limiter {
                 speed_rad_s: p_speed,
                 accel_rad_s2: if p_accel.is_finite() { p_accel } else { 0.0 },
             };
+            self.p_speed = p_speed;
             return self.r;
         }
         let v_max = if limits.speed_rad_s > 0.0 {
@@ -165,14 +183,17 @@ impl Limiter {
         };
         let e = p_rad - self.r.position_rad;
         let d = libm::fabsf(e);
+        self.p_speed +=
+            (p_speed.clamp(-v_max, v_max) - self.p_speed) * (dt_s / SPEED_TAU_S).min(1.0);
+        let p_speed = self.p_speed;
         // The discrete braking curve: from v, braking by a·dt a step covers v²/(2a) − v·dt/2
         // (Euler steps), so the speed that still stops at the profile is the root of
         // v²/(2a) + v·dt/2 = d; and never more than reaches it in this step.
         let close = if a_max.is_finite() {
             let h = 0.5 * a_max * dt_s;
-            (sqrtf(h * h + 2.0 * a_max * d) - h).min(d / dt_s)
+            (sqrtf(h * h + 2.0 * a_max * d) - h).min(d / dt_s.max(CLOSE_TAU_S))
         } else {
-            d / dt_s
+            d / dt_s.max(CLOSE_TAU_S)
         };
         let wanted = (p_speed + close.copysign(e)).clamp(-v_max, v_max);
         let v0 = self.r.speed_rad_s;

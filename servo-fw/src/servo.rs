@@ -333,6 +333,9 @@ pub struct Servo<S: Storage> {
     motion: Move,
     move_start_us: u64,
     last_target_write_us: Option<u64>,
+    /// Filtered interval between target writes that brought a new target, µs (0: none
+    /// yet); the move duration while a set-point limit is set.
+    write_interval_us: f32,
     seed_pending: bool,
     trip: Option<Trip>,
     last_adc: Option<u16>,
@@ -408,6 +411,7 @@ impl<S: Storage> Servo<S> {
             motion: Move::hold(0.0),
             move_start_us: 0,
             last_target_write_us: None,
+            write_interval_us: 0.0,
             seed_pending: motor_on,
             trip: None,
             last_adc: None,
@@ -1111,13 +1115,31 @@ impl<S: Storage> Servo<S> {
     /// Target write: the move duration T is the interval since the previous target write,
     /// clamped to [move_time_min, move_time_max] (the first write uses the maximum). The move
     /// starts from the current set point, so the set point never jumps.
+    ///
+    /// While a set-point limit is set (registers 27, 28; beyond the thesis) the writes are
+    /// timed more robustly, as a loaded host writes irregularly: a write of the target already
+    /// held is no new information (a retry, a repeated cycle) and leaves the move and the
+    /// timing alone, and T is a filtered interval ([`Self::filtered_interval_us`]) rather
+    /// than the last one, so a late write followed by a catch-up write 1 ms later does not
+    /// ask for a move at several times the walking speed.
     fn set_target(&mut self, counts: u16, now_us: u64) {
         let (min, max) = (
             u64::from(self.config.move_time_min_us),
             u64::from(self.config.move_time_max_us),
         );
+        let robust = self.limits.is_active();
+        if robust && self.target_written && counts == self.target_counts && !self.seed_pending {
+            return;
+        }
         let t_us = match self.last_target_write_us {
-            Some(prev) => now_us.saturating_sub(prev).clamp(min, max),
+            Some(prev) => {
+                let raw = now_us.saturating_sub(prev).clamp(min, max);
+                if robust {
+                    self.filtered_interval_us(raw)
+                } else {
+                    raw
+                }
+            }
             None => max,
         };
         self.last_target_write_us = Some(now_us);
@@ -1129,6 +1151,26 @@ impl<S: Storage> Servo<S> {
             self.motion = Move::new(self.profile, x0, x1, t_us as f32 * 1e-6);
             self.move_start_us = now_us;
         }
+    }
+
+    /// Takes one measured write interval `raw_us` into the filtered one and returns the move
+    /// duration: an exponential average (weight 1/8) of the intervals, each first clamped to
+    /// half to twice the average (a pause of the host, a gait that starts after standing,
+    /// moves the average only slowly); the move lasts the average.
+    fn filtered_interval_us(&mut self, raw_us: u64) -> u64 {
+        let raw = raw_us as f32;
+        let avg = if self.write_interval_us > 0.0 {
+            let sample = raw.clamp(0.5 * self.write_interval_us, 2.0 * self.write_interval_us);
+            self.write_interval_us + (sample - self.write_interval_us) / 8.0
+        } else {
+            raw
+        };
+        self.write_interval_us = avg;
+        let (min, max) = (
+            self.config.move_time_min_us as f32,
+            self.config.move_time_max_us as f32,
+        );
+        avg.clamp(min, max) as u64
     }
 
     /// Motor switched on: the set point starts where the servo stands, and moves to the

@@ -166,6 +166,15 @@
 //! and also reopens it when the port's path names another device (a restarted simulator's new
 //! pseudo-terminal, a re-enumerated USB adapter). After a reopen the servos are
 //! re-initialised: a cycle of targets, then motor enable (`Scheduler::reinitialise`).
+//!
+//! # Protection trips
+//!
+//! A servo whose over-current or over-temperature protection tripped answers with error 2
+//! (`ErrorCode::Protection`, latched in the firmware, motor off) until its motor is enabled
+//! again. The error byte of each servo's last response is published in
+//! `ServoFeedback.error`; while any servo reports error 2 the bus process's health is
+//! `degraded` (the STATE column of `hexapod status`), and the process logs a warning naming
+//! the servos (`leg L joint J`) when one trips, and a note when none reports it any more.
 
 //!
 //! # Servo health

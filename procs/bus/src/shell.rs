@@ -30,7 +30,9 @@ use hexapod_node::signals::Stop;
 use hexapod_node::{Flow, Health, NodeError, Process, RealTime};
 use iceoryx2::prelude::SignalHandlingMode;
 use shm_types::ipc::{self, Ipc};
-use shm_types::{BusStats, Instance, JointTargets, ProcessKind, ProcessState, ServoFeedback};
+use shm_types::{
+    BusStats, Instance, JointTargets, ProcessKind, ProcessState, ServoErrorCode, ServoFeedback,
+};
 
 use crate::bus_loop::BusLoop;
 use crate::cli::BusArgs;
@@ -228,6 +230,7 @@ pub fn run(args: &BusArgs) -> Result<(), NodeError> {
     let mut stats_tx = p.publisher::<BusStats>(false)?;
     let mut link_was_down = false;
     let mut gains_warned = false;
+    let mut tripped_was = 0u32;
     let port = opts.port.clone();
     let mut publish = |telemetry: &mut rtrb::Consumer<CycleTelemetry>, health: &mut Health| {
         while let Ok(t) = telemetry.pop() {
@@ -251,10 +254,24 @@ pub fn run(args: &BusArgs) -> Result<(), NodeError> {
                     tracing::info!(port = %port.display(), reopens = t.reopens, "link up: servos answer");
                 }
             }
+            // Servos whose last response carries error 2: the protection tripped and latched,
+            // the motor is off until the bus enables it again. The bus is degraded meanwhile.
+            let tripped = protection_tripped(&t.feedback);
+            if tripped != tripped_was {
+                let new = tripped & !tripped_was;
+                if new != 0 {
+                    tracing::warn!(servos = %servo_list(new), all = %servo_list(tripped),
+                        "servo protection tripped (error 2: over-current or over-temperature): \
+                         the motor is off");
+                } else if tripped == 0 {
+                    tracing::info!("no servo reports a protection trip any more");
+                }
+                tripped_was = tripped;
+            }
             let _ = feedback_tx.publish(t.feedback, t.input_time_ns);
             let _ = stats_tx.publish(t.stats, t.input_time_ns);
             *health = Health {
-                state: if t.degraded {
+                state: if t.degraded || tripped != 0 {
                     ProcessState::Degraded
                 } else {
                     ProcessState::Ready
@@ -566,5 +583,43 @@ impl RtThread {
             line: io.line,
         });
         Ok((summary, handed))
+    }
+}
+
+/// Servos (bit `leg * 5 + joint`) whose last response carried [`ServoErrorCode::Protection`].
+fn protection_tripped(f: &ServoFeedback) -> u32 {
+    const _: () = assert!(shm_types::SERVOS <= 32);
+    f.error
+        .iter()
+        .enumerate()
+        .filter(|(_, &e)| e == ServoErrorCode::Protection.code())
+        .fold(0, |m, (i, _)| m | 1 << i)
+}
+
+/// `leg 1 joint 3, leg 2 joint 1`: the servos of a [`protection_tripped`] mask (legs and
+/// joints counted from 1, as `hexapod status` prints them).
+fn servo_list(mask: u32) -> String {
+    let per_leg = shm_types::JOINTS_PER_LEG;
+    (0..32)
+        .filter(|i| mask & (1 << i) != 0)
+        .map(|i| format!("leg {} joint {}", i / per_leg + 1, i % per_leg + 1))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+#[cfg(test)]
+mod protection_tests {
+    use super::*;
+
+    #[test]
+    fn tripped_servos_are_named_by_leg_and_joint() {
+        let mut f = ServoFeedback::default();
+        assert_eq!(protection_tripped(&f), 0);
+        f.error[2] = ServoErrorCode::Protection.code();
+        f.error[7] = ServoErrorCode::Protection.code();
+        f.error[8] = ServoErrorCode::Crc.code();
+        let m = protection_tripped(&f);
+        assert_eq!(m, 1 << 2 | 1 << 7);
+        assert_eq!(servo_list(m), "leg 1 joint 3, leg 2 joint 3");
     }
 }

@@ -1,11 +1,15 @@
 //! The tuned feed-forward and set-point limiter (registers 24–28) under a loaded host's
 //! timing, in virtual time: target writes (sync writes, as the bus sends them) at irregular
-//! intervals of 6–11 ms, late cycles followed by a catch-up write 1.5 ms later, and repeated
-//! writes of the same target. The walk must not trip the 2.5 A protection (the current is
-//! sampled every control step here, stricter than the default measurement ratio of 50).
-//! Before the firmware timed the writes robustly (filtered move duration, a repeated target
-//! taken as no new information) and stopped its set-point limiter chattering at ±a_max,
-//! the irregular writes tripped it at 2.8–2.9 A.
+//! intervals of 6–11 ms, late cycles followed by a catch-up write 1.5 ms later, stalls of
+//! 60–120 ms, and repeated writes of the same target. The current is sampled every control
+//! step here (stricter than the default measurement ratio of 50).
+//!
+//! What it shows (the figures are in benches/README.md): with regular writes the walk's peak
+//! current is 0.98 A (2.29 A before the limiter stopped chattering at ±a_max near the path);
+//! whenever the reference speeds up at the full a_max = 220 rad/s² (the start from rest, a
+//! target that jumps after a stall) the current is about 2.3 A, little margin below the
+//! 2.5 A limit, which the live process set under load exceeds; a_max = 150 rad/s² keeps
+//! every peak near 1.6 A.
 
 use hexapod_servo_sim::plant::{LoadTorque, MotorParams, Potentiometer};
 use hexapod_servo_sim::rng::SplitMix64;
@@ -46,13 +50,14 @@ fn walk(t_s: f64) -> f64 {
 #[derive(Debug, Default)]
 struct Outcome {
     tripped: bool,
+    start_peak_a: f64,
     peak_a: f64,
     p90_deg: f64,
     max_deg: f64,
 }
 
 /// Streams the walk for 10 s with the tuned gains; `jitter` selects the loaded host's timing.
-fn run(jitter: bool, seed: u64) -> Outcome {
+fn run(jitter: bool, seed: u64, accel_limit: f32) -> Outcome {
     let unit = UnitSpec {
         id: ID,
         baud: Baud::B1M,
@@ -82,7 +87,7 @@ fn run(jitter: bool, seed: u64) -> Outcome {
         sync_write(Register::Kf, &f(0.09)),
         sync_write(Register::Ka, &f(0.018)),
         sync_write(Register::SpeedLimit, &f(7.0)),
-        sync_write(Register::AccelLimit, &f(220.0)),
+        sync_write(Register::AccelLimit, &f(accel_limit)),
         sync_write(Register::MotorEnable, &[1]),
     ];
     // (time, frame, the target it writes in degrees)
@@ -106,7 +111,10 @@ fn run(jitter: bool, seed: u64) -> Outcome {
                 frames.push((t + 1_000, frame, Some(deg)));
                 t += 1_000;
             }
-            let dt = if rng.below(10) == 0 {
+            let dt = if rng.below(50) == 0 {
+                // The host stalls 60-120 ms; the target jumps when it resumes.
+                60_000 + rng.below(60_000)
+            } else if rng.below(10) == 0 {
                 // A late cycle, then the next one catches up 1.5 ms later.
                 let late = 18_000 + rng.below(8_000);
                 let tl = t + late;
@@ -127,6 +135,7 @@ fn run(jitter: bool, seed: u64) -> Outcome {
     let mut now = 0u64;
     let mut errs = Vec::new();
     let mut last_target = walk(0.0);
+    let mut start_peak = 0.0;
     while now <= end {
         while let Some((tf, fr, deg)) = frames.get(next) {
             if *tf > now {
@@ -143,6 +152,11 @@ fn run(jitter: bool, seed: u64) -> Outcome {
             next += 1;
         }
         servo.control_step(now);
+        if now == t0 + 500_000 - (t0 + 500_000) % T_CYCLE_US {
+            // The walk's peak, after the start from rest (at a_max: about 2.3 A).
+            start_peak = servo.peak_current_a();
+            servo.reset_peak_current();
+        }
         if now > t0 + 500_000 {
             // Against the target last written, as `hexapod status` measures.
             errs.push((servo.plant().angle_deg() - last_target).abs());
@@ -152,6 +166,7 @@ fn run(jitter: bool, seed: u64) -> Outcome {
     errs.sort_by(f64::total_cmp);
     Outcome {
         tripped: servo.firmware().trip().is_some(),
+        start_peak_a: start_peak,
         peak_a: servo.peak_current_a(),
         p90_deg: errs[errs.len() * 9 / 10],
         max_deg: errs[errs.len() - 1],
@@ -160,21 +175,40 @@ fn run(jitter: bool, seed: u64) -> Outcome {
 
 #[test]
 fn tuned_gains_regular_writes_do_not_trip() {
-    let o = run(false, 1);
+    let o = run(false, 1, 220.0);
     eprintln!("regular: {o:?}");
     assert!(!o.tripped, "{o:?}");
-    assert!(o.peak_a <= 2.5, "{o:?}");
+    assert!(o.start_peak_a <= 2.5 && o.peak_a <= 2.5, "{o:?}");
+    // Walking, the limiter no longer chatters at ±a_max near the path (before: 2.29 A).
+    assert!(o.peak_a < 1.5, "{o:?}");
     assert!(o.p90_deg < 2.0 && o.max_deg < 3.0, "{o:?}");
 }
 
 #[test]
 fn tuned_gains_irregular_late_and_repeated_writes_do_not_trip() {
     for seed in 1..=4 {
-        let o = run(true, seed);
+        let o = run(true, seed, 220.0);
         eprintln!("jitter seed {seed}: {o:?}");
         assert!(!o.tripped, "seed {seed}: {o:?}");
-        assert!(o.peak_a <= 2.5, "seed {seed}: {o:?}");
-        // The late writes (18–26 ms) leave the target itself behind the walk.
-        assert!(o.p90_deg < 4.0 && o.max_deg < 8.0, "seed {seed}: {o:?}");
+        // After a stall the target jumps and the reference speeds up at a_max again:
+        // about 2.3 A at 220 rad/s², little margin below the 2.5 A limit.
+        assert!(
+            o.start_peak_a <= 2.5 && o.peak_a <= 2.5,
+            "seed {seed}: {o:?}"
+        );
+        // The late writes and the stalls leave the target itself behind the walk, and the
+        // servo trails a target that jumps after a stall.
+        assert!(o.p90_deg < 12.0 && o.max_deg < 35.0, "seed {seed}: {o:?}");
+    }
+}
+
+#[test]
+fn an_acceleration_limit_of_150_leaves_margin_under_jitter() {
+    for seed in 1..=4 {
+        let o = run(true, seed, 150.0);
+        eprintln!("jitter a_max 150 seed {seed}: {o:?}");
+        assert!(!o.tripped, "seed {seed}: {o:?}");
+        assert!(o.start_peak_a < 2.0 && o.peak_a < 2.0, "seed {seed}: {o:?}");
+        assert!(o.p90_deg < 12.0 && o.max_deg < 35.0, "seed {seed}: {o:?}");
     }
 }

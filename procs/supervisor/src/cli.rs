@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
-use crate::control::{Client, ClientError, StatusReport};
+use crate::control::{Client, ClientError, ProcessReport, StatusReport};
 use crate::engine::Outcome;
 use crate::paths;
 use crate::shell::{Observer, Supervisor, SupervisorOptions};
@@ -438,6 +438,16 @@ pub fn stop(args: StopArgs) -> ExitCode {
     }
 }
 
+/// The STATE column: the supervisor's state, but `degraded` for a running process whose
+/// heartbeat says degraded (e.g. the bus while a servo reports a protection trip).
+fn shown_state(p: &ProcessReport) -> &str {
+    if p.state == "running" && p.reported.as_deref() == Some("degraded") {
+        "degraded"
+    } else {
+        &p.state
+    }
+}
+
 fn fmt_opt(v: Option<f64>, digits: usize, unit: &str) -> String {
     v.map_or_else(|| "-".to_owned(), |x| format!("{x:.digits$}{unit}"))
 }
@@ -477,7 +487,7 @@ pub fn status_table(s: &StatusReport) -> String {
             "{:<10} {:>8} {:<9} {:>8} {:>9} {:>9} {:>6}  {}",
             p.name,
             p.pid.map_or_else(|| "-".to_owned(), |v| v.to_string()),
-            p.state,
+            shown_state(p),
             p.restarts,
             fmt_opt(p.uptime_s, 1, " s"),
             fmt_opt(p.heartbeat_hz, 1, " Hz"),
@@ -768,6 +778,17 @@ mod tests {
             ..RunArgs::default()
         };
         assert!(matches!(plan(&args), Err(RunError::Config(_))));
+    }
+
+    #[test]
+    fn a_running_process_that_reports_degraded_shows_degraded() {
+        let mut r = report();
+        let bus = &mut r.processes[0];
+        assert_eq!(shown_state(bus), "running");
+        bus.reported = Some("degraded".into());
+        assert_eq!(shown_state(bus), "degraded");
+        bus.state = "stopping".into();
+        assert_eq!(shown_state(bus), "stopping");
     }
 
     fn report() -> StatusReport {

@@ -19,9 +19,11 @@
 //!      u = PID(calibrated(r) − adc) + K_V ṙ + K_A r̈ + K_F·fade(ṙ)   ◄──────┘
 //! ```
 //!
-//! Each control step the wanted speed is the profile's speed plus the speed that closes the
-//! gap `e = p − r` and can still brake to it at `a_max`, `sign(e)·min(√(2 a_max |e|), |e|/dt)`,
-//! clamped to ±`v_max`; the speed then moves toward it by at most `a_max·dt`. When the
+//! Each control step the wanted speed is the profile's speed (low-pass filtered,
+//! [`SPEED_TAU_S`]) plus the speed that closes the gap `e = p − r` and can still brake to it at
+//! `a_max`, `sign(e)·min(√(2 a_max |e|), |e|/max(dt, CLOSE_TAU_S))` ([`CLOSE_TAU_S`]: linear
+//! near the path, so small gaps do not make the reference chatter at ±`a_max`), clamped to
+//! ±`v_max`; the speed then moves toward it by at most `a_max·dt`. When the
 //! speed grows, the acceleration is also bounded by the drive voltage: with the acceleration
 //! feed-forward K_A set (register 26), `K_V |ṙ| + K_A r̈ + K_F` must stay within
 //! [`DRIVE_BUDGET`] of the supply, so the set point never asks for more speed or torque than

@@ -39,6 +39,10 @@ fn the_bus_drives_the_simulated_servos_over_a_pty_within_the_rules() {
         reads_per_cycle: 4,
         response_timeout_us: 200_000,
         echo_timeout_us: 500_000,
+        // The thesis protocol, as the process-set tests: the slots of a sync read's responses
+        // are timed from when the pty delivers them, and a busy 2-core machine delivers late
+        // (docs/NOTES.md, known weak points); sync is checked exactly in virtual time.
+        protocol: rt_config::BusProtocol::Thesis,
         ..ScheduleConfig::from_config(&cfg.bus, &cfg.safety)
     };
     let port = SerialLine::open(&link, sc.baud).expect("open the pty link");

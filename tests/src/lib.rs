@@ -216,6 +216,42 @@ pub fn is_up(p: &serde_json::Value) -> bool {
     p["state"] == "ready" || p["state"] == "running"
 }
 
+/// `hexapod swap NAME` on `sys`, checked as every swap test checks it: the command succeeds,
+/// the status then lists one `name` with a new PID that runs, and the old process has gone
+/// (it is stopped before the swap reports success). `n` numbers the swap in messages. Returns
+/// when the command started and ended.
+pub fn swap_checked(sys: &System, name: &str, n: usize) -> (Instant, Instant) {
+    let before = status(sys).expect("status");
+    let old = process(&before, name).expect("the process to swap")["pid"]
+        .as_u64()
+        .expect("pid") as u32;
+    let started = Instant::now();
+    let out = sys.command(&["swap", name, "--instance", &sys.instance]);
+    let ended = Instant::now();
+    assert!(
+        out.status.success(),
+        "swap {n} of {name} failed: {}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        sys.log_text()
+    );
+    let after = status(sys).expect("status");
+    let entries: Vec<_> = after["processes"]
+        .as_array()
+        .expect("processes")
+        .iter()
+        .filter(|p| p["name"] == name)
+        .collect();
+    assert_eq!(entries.len(), 1, "swap {n}: {after}");
+    let new = entries[0]["pid"].as_u64().expect("pid") as u32;
+    assert_ne!(new, old, "swap {n} kept the old {name}");
+    assert!(pid_alive(new), "swap {n}: the new {name} is not running");
+    assert!(
+        !pid_alive(old),
+        "swap {n}: the old {name} {old} is still there"
+    );
+    (started, ended)
+}
+
 /// The entry of process `name` in a status.
 pub fn process<'a>(status: &'a serde_json::Value, name: &str) -> Option<&'a serde_json::Value> {
     status["processes"]

@@ -60,31 +60,11 @@ fn the_bus_is_swapped_three_times_while_a_client_walks() {
     let mut remote_guard = KillOnDrop(Some(remote.id()));
 
     std::thread::sleep(Duration::from_secs(3));
+    let us = |t: Instant| t.duration_since(bus_start).as_micros() as u64;
     let mut swaps_us = Vec::new();
     for n in 1..=3 {
-        let before = hexapod_tests::status(&sys).expect("status");
-        let old = process(&before, "bus").unwrap()["pid"].as_u64().unwrap() as u32;
-        let t = bus_start.elapsed().as_micros() as u64;
-        let out = sys.command(&["swap", "bus", "--instance", &sys.instance]);
-        assert!(
-            out.status.success(),
-            "swap {n} failed: {}\n{}",
-            String::from_utf8_lossy(&out.stderr),
-            sys.log_text()
-        );
-        swaps_us.push((t, bus_start.elapsed().as_micros() as u64));
-        let after = hexapod_tests::status(&sys).expect("status");
-        let buses: Vec<_> = after["processes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .filter(|p| p["name"] == "bus")
-            .collect();
-        assert_eq!(buses.len(), 1, "swap {n}: {after}");
-        let new = buses[0]["pid"].as_u64().unwrap() as u32;
-        assert_ne!(new, old, "swap {n} kept the old process");
-        assert!(pid_alive(new), "swap {n}: the new bus is not running");
-        assert!(!pid_alive(old), "swap {n}: old bus {old} is still there");
+        let (t0, t1) = hexapod_tests::swap_checked(&sys, "bus", n);
+        swaps_us.push((us(t0), us(t1)));
         std::thread::sleep(Duration::from_secs(2));
     }
 

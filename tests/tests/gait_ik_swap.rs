@@ -222,35 +222,12 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
     let mut guard = KillOnDrop(Some(remote.id()));
 
     std::thread::sleep(Duration::from_secs(5));
+    let us = |t: Instant| t.duration_since(bus_start).as_micros() as u64;
     let mut swaps = Vec::new();
     for n in 0..6 {
         let name = if n % 2 == 0 { "gait" } else { "ik" };
-        let before = hexapod_tests::status(&sys).expect("status");
-        let old = process(&before, name).unwrap()["pid"].as_u64().unwrap() as u32;
-        let t = bus_start.elapsed().as_micros() as u64;
-        let out = sys.command(&["swap", name, "--instance", &sys.instance]);
-        assert!(
-            out.status.success(),
-            "swap {n} of {name} failed: {}\n{}",
-            String::from_utf8_lossy(&out.stderr),
-            sys.log_text()
-        );
-        swaps.push((name, t, bus_start.elapsed().as_micros() as u64));
-        let after = hexapod_tests::status(&sys).expect("status");
-        let entries: Vec<_> = after["processes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .filter(|p| p["name"] == name)
-            .collect();
-        assert_eq!(entries.len(), 1, "swap {n}: {after}");
-        let new = entries[0]["pid"].as_u64().unwrap() as u32;
-        assert_ne!(new, old, "swap {n} kept the old {name}");
-        assert!(pid_alive(new), "swap {n}: the new {name} is not running");
-        assert!(
-            !pid_alive(old),
-            "swap {n}: the old {name} {old} is still there"
-        );
+        let (t0, t1) = hexapod_tests::swap_checked(&sys, name, n);
+        swaps.push((name, us(t0), us(t1)));
         std::thread::sleep(Duration::from_millis(1500));
     }
     let out = remote.wait_with_output().expect("remote");

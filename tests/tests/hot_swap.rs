@@ -61,32 +61,12 @@ fn teleop_is_swapped_three_times_while_a_client_drives() {
 
     // Let it walk, then swap three times, 2 s apart.
     std::thread::sleep(Duration::from_secs(3));
+    let us = |t: Instant| t.duration_since(bus_start).as_micros() as u64;
     let mut swaps_us = Vec::new();
     for n in 1..=3 {
-        let before = hexapod_tests::status(&sys).expect("status");
-        let old = process(&before, "teleop").unwrap()["pid"].as_u64().unwrap() as u32;
-        let t = bus_start.elapsed().as_micros() as u64;
-        let out = sys.command(&["swap", "teleop", "--instance", &sys.instance]);
-        assert!(
-            out.status.success(),
-            "swap {n} failed: {}\n{}",
-            String::from_utf8_lossy(&out.stderr),
-            sys.log_text()
-        );
-        swaps_us.push((t, bus_start.elapsed().as_micros() as u64));
-        let after = hexapod_tests::status(&sys).expect("status");
-        let teleops: Vec<_> = after["processes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .filter(|p| p["name"] == "teleop")
-            .collect();
-        assert_eq!(teleops.len(), 1, "swap {n}: {after}");
-        let new = teleops[0]["pid"].as_u64().unwrap() as u32;
-        assert_ne!(new, old, "swap {n} kept the old process");
-        assert!(pid_alive(new), "swap {n}: the new teleop is not running");
         // The old one is stopped before the swap reports success.
-        assert!(!pid_alive(old), "swap {n}: old teleop {old} is still there");
+        let (t0, t1) = hexapod_tests::swap_checked(&sys, "teleop", n);
+        swaps_us.push((us(t0), us(t1)));
         std::thread::sleep(Duration::from_secs(2));
     }
 

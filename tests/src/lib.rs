@@ -156,6 +156,16 @@ impl System {
         None
     }
 
+    /// Stops the set as a user does (SIGTERM to `hexapod run`) and checks that it exits
+    /// cleanly within `limit`.
+    pub fn stop_cleanly(&mut self, limit: Duration) {
+        assert!(signal(self.pid(), "TERM"));
+        let exit = self
+            .wait_exit(limit)
+            .unwrap_or_else(|| panic!("hexapod run did not stop:\n{}", self.log_text()));
+        assert!(exit.success(), "exit {exit:?}:\n{}", self.log_text());
+    }
+
     /// Waits for the supervisor to exit by itself (e.g. after `--duration`), at most `limit`.
     pub fn wait_exit(&mut self, limit: Duration) -> Option<ExitStatus> {
         let end = Instant::now() + limit;

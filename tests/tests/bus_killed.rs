@@ -42,11 +42,7 @@ fn a_killed_bus_is_restarted_and_appends_to_the_trace() {
     }
     assert!(back, "the bus was not restarted:\n{}", sys.log_text());
     std::thread::sleep(Duration::from_secs(2));
-    assert!(hexapod_tests::signal(sys.pid(), "TERM"));
-    let exit = sys
-        .wait_exit(Duration::from_secs(30))
-        .unwrap_or_else(|| panic!("hexapod run did not stop:\n{}", sys.log_text()));
-    assert!(exit.success(), "exit {exit:?}:\n{}", sys.log_text());
+    sys.stop_cleanly(Duration::from_secs(30));
 
     let log = BusLog::read(&sys.trace).expect("trace");
     let restarts: Vec<usize> = log

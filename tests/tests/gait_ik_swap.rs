@@ -143,11 +143,7 @@ fn a_killed_gait_resumes_where_the_feet_are() {
         );
         std::thread::sleep(Duration::from_secs(3));
     }
-    assert!(hexapod_tests::signal(sys.pid(), "TERM"));
-    let exit = sys
-        .wait_exit(Duration::from_secs(30))
-        .unwrap_or_else(|| panic!("hexapod run did not stop:\n{}", sys.log_text()));
-    assert!(exit.success(), "exit {exit:?}:\n{}", sys.log_text());
+    sys.stop_cleanly(Duration::from_secs(30));
     let log_text = sys.log_text();
     assert!(
         log_text.matches("gait resumed").count() >= 3,
@@ -235,11 +231,7 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
     let report =
         String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "remote: {report}");
-    assert!(hexapod_tests::signal(sys.pid(), "TERM"));
-    let status = sys
-        .wait_exit(Duration::from_secs(40))
-        .unwrap_or_else(|| panic!("hexapod run did not stop:\n{}", sys.log_text()));
-    assert!(status.success(), "exit {status:?}:\n{}", sys.log_text());
+    sys.stop_cleanly(Duration::from_secs(40));
     let log_text = sys.log_text();
     assert_eq!(
         log_text.matches("gait took over").count(),

@@ -153,11 +153,7 @@ fn hung_and_killed_processes_are_restarted_while_the_bus_cycles_on() {
         std::thread::sleep(WALK_ON);
     }
 
-    assert!(hexapod_tests::signal(sys.pid(), "TERM"));
-    let exit = sys
-        .wait_exit(Duration::from_secs(30))
-        .unwrap_or_else(|| panic!("hexapod run did not stop:\n{}", sys.log_text()));
-    assert!(exit.success(), "exit {exit:?}:\n{}", sys.log_text());
+    sys.stop_cleanly(Duration::from_secs(30));
 
     let log = BusLog::read(&sys.trace).expect("trace");
     let summary = log.check();

@@ -75,6 +75,14 @@ pub struct BusConfig {
     /// With the sync protocol: a sync read of all positions every this many cycles (1: every
     /// cycle; 0: never, a cycle is then one sync write of all targets every 2.2 ms).
     pub sync_read_every: u8,
+    /// Failed reads in a row (timeouts, missing sync-read responses) after which a servo is
+    /// offline: left out of the reads, probed, re-initialised when it answers (at least 1).
+    pub offline_after: u8,
+    /// An offline servo is probed (one position read) every this many cycles (at least 1).
+    pub probe_every: u16,
+    /// While the motors run, one servo's motor enable is read every this many cycles, in
+    /// turn (0: never); a 0 read back is a reset (brown-out): every servo is re-initialised.
+    pub enable_check_every: u16,
     /// Record every frame to this file (ARCHITECTURE.md section 8).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trace: Option<PathBuf>,

@@ -453,6 +453,18 @@ impl Config {
                 ),
             );
         }
+        if b.offline_after == 0 {
+            ck.fail(
+                "bus.offline_after",
+                "must be at least 1 (failed reads in a row)",
+            );
+        }
+        if b.probe_every == 0 {
+            ck.fail(
+                "bus.probe_every",
+                "must be at least 1 (cycles between probes)",
+            );
+        }
         let s = &self.servo_sim;
         if s.link_path.as_os_str().is_empty() {
             ck.fail("servo_sim.link_path", "must not be empty");

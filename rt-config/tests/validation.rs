@@ -258,6 +258,21 @@ fn bus_rules() {
         "bus.response_timeout_us",
     );
     expect_key("[bus]\nreads_per_cycle = 31\n", "bus.reads_per_cycle");
+    expect_key("[bus]\noffline_after = 0\n", "bus.offline_after");
+    expect_key("[bus]\nprobe_every = 0\n", "bus.probe_every");
+    let c = Config::from_toml_str(
+        "[bus]\noffline_after = 5\nprobe_every = 50\nenable_check_every = 0\n",
+        "t",
+    )
+    .unwrap();
+    assert_eq!(
+        (
+            c.bus.offline_after,
+            c.bus.probe_every,
+            c.bus.enable_check_every
+        ),
+        (5, 50, 0)
+    );
     expect_key("[bus]\necho = \"sometimes\"\n", "bus.echo");
     expect_key("[bus]\nprotocol = \"fast\"\n", "bus.protocol");
     for (text, want) in [

@@ -128,9 +128,9 @@ impl ScheduleConfig {
             protocol: bus.protocol,
             sync_read_every: bus.sync_read_every,
             gains: bus.gains,
-            offline_after: DEFAULT_OFFLINE_AFTER,
-            probe_every: DEFAULT_PROBE_EVERY,
-            enable_check_every: DEFAULT_ENABLE_CHECK_EVERY,
+            offline_after: bus.offline_after,
+            probe_every: bus.probe_every,
+            enable_check_every: bus.enable_check_every,
         }
     }
 }
@@ -390,7 +390,24 @@ pub struct Counters {
     /// Motor-enable reads that found a running servo's motor off (a reset, e.g. a
     /// brown-out): each re-initialises every servo.
     pub resets_detected: u64,
+    /// Servos that became suspect of a reset while the motors ran: answering again after a
+    /// missed read, or a position read further from the previous one than the servo can
+    /// turn in between ([`POSITION_JUMP_DEG`]). Each gets its motor enable read in the next
+    /// cycle.
+    #[serde(default)]
+    pub reset_suspects: u64,
+    /// Of `reset_suspects`: the position jumps.
+    #[serde(default)]
+    pub position_jumps: u64,
 }
+
+/// A position read differing from the servo's previous one by more than this, plus what it
+/// can turn in between at [`POSITION_JUMP_DEG_PER_S`], is a jump: the servo was reset (a
+/// brown-out can come back with another reading) or the reading is wrong. Degrees.
+pub const POSITION_JUMP_DEG: f64 = 5.0;
+/// The fastest a servo is taken to turn for [`POSITION_JUMP_DEG`]: about 1.5 times the
+/// RDS3225's no-load speed at 6 V (462°/s). Degrees per second.
+pub const POSITION_JUMP_DEG_PER_S: f64 = 720.0;
 
 /// Summary of one completed cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -608,6 +625,9 @@ struct ServoSlot {
     ready_at: u64,
     /// Next frame of its re-initialisation ([`Scheduler::reinit_frames`]), `None`: none due.
     reinit_step: Option<u8>,
+    /// Suspect of a reset ([`Counters::reset_suspects`]): its motor enable is read in the
+    /// next cycle.
+    suspect: bool,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -714,6 +734,7 @@ impl Scheduler {
             state: ServoState::default(),
             ready_at: 0,
             reinit_step: None,
+            suspect: false,
         };
         let mut servos = [blank; MAX_SERVOS];
         for (slot, j) in servos.iter_mut().zip(joints) {
@@ -1016,6 +1037,7 @@ impl Scheduler {
                 slot.state.consecutive_timeouts = 0;
             }
             slot.reinit_step = None;
+            slot.suspect = false;
         }
     }
 
@@ -1268,6 +1290,21 @@ impl Scheduler {
                 }
             }
         }
+        if steady {
+            // One suspect servo a cycle (each is its own frame), before the rotation's check.
+            if let Some(s) = (0..n).find(|&s| {
+                self.servos[s].suspect && self.servos[s].reinit_step.is_none() && out[s].is_none()
+            }) {
+                self.servos[s].suspect = false;
+                if self.servos[s].state.health == ServoHealth::Online && !self.reinit {
+                    out[s] = Some(FrameKind::ReadMotorEnable);
+                }
+            }
+        } else {
+            for slot in &mut self.servos[..n] {
+                slot.suspect = false;
+            }
+        }
         let probe = u64::from(self.cfg.probe_every.max(1));
         if self.cycle_index.is_multiple_of(probe) {
             if let Some(s) = (0..n)
@@ -1305,6 +1342,7 @@ impl Scheduler {
             st.health = ServoHealth::Offline;
             st.offline_since_us = Some(now);
             slot.reinit_step = None;
+            slot.suspect = false;
             self.counters.offline_events += 1;
         }
     }
@@ -1927,6 +1965,9 @@ impl Scheduler {
             slot.reinit_step = Some(0);
         }
         let st = &mut slot.state;
+        // Answering again after a missed read, still online: it may have restarted in
+        // between (motor off, registers at their power-up values) without going offline.
+        let mut suspect = steady && st.health == ServoHealth::Online && st.consecutive_timeouts > 0;
         st.health = ServoHealth::Online;
         st.error = r.error as u8;
         st.last_response_us = Some(now);
@@ -1952,7 +1993,18 @@ impl Scheduler {
                     }
                 }
                 FrameKind::ReadPosition | FrameKind::SyncReadPosition => {
-                    st.position_counts = Some(u16::from_le_bytes([data[0], data[1]]));
+                    let p = u16::from_le_bytes([data[0], data[1]]);
+                    if let (Some(prev), true) = (st.position_counts, steady) {
+                        let dt_s = now.saturating_sub(st.position_at_us) as f64 * 1e-6;
+                        let limit_deg = POSITION_JUMP_DEG + POSITION_JUMP_DEG_PER_S * dt_s;
+                        let moved_deg = f64::from(p.abs_diff(prev)) * 360.0
+                            / f64::from(servo_fw::registers::COUNTS_PER_TURN);
+                        if moved_deg > limit_deg {
+                            self.counters.position_jumps += 1;
+                            suspect = true;
+                        }
+                    }
+                    st.position_counts = Some(p);
                     st.position_at_us = now;
                 }
                 FrameKind::ReadCurrent => {
@@ -1966,6 +2018,10 @@ impl Scheduler {
                 }
                 _ => {}
             }
+        }
+        if suspect && !slot.suspect {
+            slot.suspect = true;
+            self.counters.reset_suspects += 1;
         }
         if ok {
             self.counters.responses += 1;
@@ -2652,6 +2708,87 @@ mod tests {
         assert_eq!(c.rule_violations, 0);
         let summary = trace::check(&rig.trace(), Rules::THESIS);
         assert!(summary.passed(), "{summary}");
+    }
+
+    #[test]
+    fn the_health_settings_come_from_the_configuration_and_default_alike() {
+        let mut project = rt_config::Config::default();
+        let sc = ScheduleConfig::from_config(&project.bus, &project.safety);
+        let d = ScheduleConfig::default();
+        assert_eq!(
+            (sc.offline_after, sc.probe_every, sc.enable_check_every),
+            (d.offline_after, d.probe_every, d.enable_check_every)
+        );
+        project.bus.offline_after = 7;
+        project.bus.probe_every = 40;
+        project.bus.enable_check_every = 0;
+        let sc = ScheduleConfig::from_config(&project.bus, &project.safety);
+        assert_eq!(
+            (sc.offline_after, sc.probe_every, sc.enable_check_every),
+            (7, 40, 0)
+        );
+    }
+
+    #[test]
+    fn a_position_jump_gets_the_servos_motor_enable_read_next_cycle() {
+        let mut rig = started(sync(1), Faults::default());
+        for _ in 0..3 {
+            assert_eq!(rig.cycle(Some(true)).frames, 2);
+        }
+        assert_eq!(rig.s().counters().position_jumps, 0, "steady: no jump");
+        // The ideal servos are where their target is: a target 34° away in one cycle reads
+        // back as a position jump (more than 5° + 720°/s over one 5.7 ms cycle).
+        rig.angles[3] += 0.6;
+        assert_eq!(rig.cycle(Some(true)).frames, 2);
+        let c = *rig.s().counters();
+        assert_eq!((c.position_jumps, c.reset_suspects), (1, 1));
+        // Next cycle: its motor enable is read (3 frames); it is on, so nothing else.
+        assert_eq!(rig.cycle(Some(true)).frames, 3);
+        assert_eq!(rig.cycle(Some(true)).frames, 2);
+        let c = *rig.s().counters();
+        assert_eq!((c.resets_detected, c.reset_suspects), (0, 1));
+        assert_eq!(c.rule_violations, 0);
+    }
+
+    #[test]
+    fn a_response_short_of_a_byte_costs_that_response_only() {
+        // Resynchronisation within one frame: a response that lost a byte on the way takes
+        // the first byte of the next one into its CRC and is rejected; the receiver drops
+        // only its first byte and finds the next response's header, so the next servo of
+        // the sync read is heard. Whichever byte is lost (header, ID, error code, length,
+        // data, CRC), each lost byte costs exactly the one response it was part of.
+        for at in 0..11u8 {
+            let cfg = ScheduleConfig {
+                offline_after: u8::MAX,
+                ..sync(1)
+            };
+            let mut rig = started(cfg, Faults::default());
+            rig.io.line.set_faults(Faults {
+                drop_byte_of_nth_response: 7,
+                drop_byte_at: at,
+                ..Faults::default()
+            });
+            let c0 = *rig.s().counters();
+            let (sent0, short0) = rig.io.line.responses_sent();
+            for _ in 0..14 {
+                rig.cycle(Some(true));
+            }
+            let c = *rig.s().counters();
+            let (sent, short) = rig.io.line.responses_sent();
+            // Every 7th response short of a byte (also the answers to the motor-enable reads
+            // that the missed reads make suspect), each lost alone: the others all heard.
+            let short = u64::from(short - short0);
+            assert!(short >= 60, "byte {at}: {short}");
+            assert_eq!(c.timeouts - c0.timeouts, short, "byte {at}: {c:?}");
+            assert_eq!(
+                c.responses - c0.responses,
+                u64::from(sent - sent0) - short,
+                "byte {at}: {c:?}"
+            );
+            assert_eq!(c.rule_violations, 0, "byte {at}");
+            let summary = trace::check(&rig.trace(), Rules::THESIS);
+            assert!(summary.passed(), "byte {at}: {summary}");
+        }
     }
 
     #[test]

@@ -88,6 +88,13 @@ pub struct Faults {
     pub corrupt_every_nth_response: u32,
     /// Every n-th host frame's echo gets one byte flipped (a collision); 0: never.
     pub corrupt_every_nth_echo: u32,
+    /// Every n-th response loses one byte on the way (the byte at `drop_byte_at` of the
+    /// frame, so the response is one byte short and the next one follows at its time); 0:
+    /// never.
+    pub drop_byte_of_nth_response: u32,
+    /// Index of the byte that [`Faults::drop_byte_of_nth_response`] drops (past the end: the
+    /// last byte).
+    pub drop_byte_at: u8,
 }
 
 /// Ideal servos on an ideal 1-wire line: every host byte is echoed at the end of its stop
@@ -112,6 +119,8 @@ pub struct IdealServos {
     queue: std::collections::VecDeque<(u64, u8)>,
     host_free_us: u64,
     responses: u32,
+    /// Responses that lost a byte ([`Faults::drop_byte_of_nth_response`]).
+    responses_short: u32,
     frames: u32,
     protocol: u8,
     /// Frames each servo received, by index of `ids`.
@@ -134,6 +143,7 @@ impl IdealServos {
             queue: Default::default(),
             host_free_us: 0,
             responses: 0,
+            responses_short: 0,
             frames: 0,
             protocol: 2,
             frames_per_servo: vec![0; ids.len()],
@@ -155,6 +165,12 @@ impl IdealServos {
     pub fn with_protocol(mut self, version: u8) -> Self {
         self.protocol = version;
         self
+    }
+
+    /// Responses sent, and of them those that lost a byte on the way
+    /// ([`Faults::drop_byte_of_nth_response`]).
+    pub fn responses_sent(&self) -> (u32, u32) {
+        (self.responses, self.responses_short)
     }
 
     /// Last target written to the servo with this ID.
@@ -224,10 +240,16 @@ impl IdealServos {
         if k > 0 && self.responses.is_multiple_of(k) {
             buf[n - 3] ^= 0x5A;
         }
+        let d = self.faults.drop_byte_of_nth_response;
+        let dropped = (d > 0 && self.responses.is_multiple_of(d))
+            .then(|| usize::from(self.faults.drop_byte_at).min(n - 1));
+        self.responses_short += u32::from(dropped.is_some());
         let start = (t_end + self.response_delay_us + extra_us).max(self.host_free_us);
         let b = self.byte_us();
         for (j, &byte) in buf[..n].iter().enumerate() {
-            self.queue.push_back((start + (j as u64 + 1) * b, byte));
+            if dropped != Some(j) {
+                self.queue.push_back((start + (j as u64 + 1) * b, byte));
+            }
         }
         self.host_free_us = start + n as u64 * b;
     }

@@ -35,6 +35,8 @@ fn main() {
             silent_id: Some(ids[7]),
             corrupt_every_nth_response: 5,
             corrupt_every_nth_echo: 97,
+            drop_byte_of_nth_response: 11,
+            drop_byte_at: 6,
         }),
         1_000,
     );

@@ -67,8 +67,9 @@ impl Outcome {
             "{name}: injected: corrupted {} B, dropped {} B, bursts {} ({} B), stuck {} B, \
              downs {}, brown-outs {} | bus: frames {} tx, {} responses, crc errors {}, bad \
              responses {}, collisions {}, retries {}, timeouts {}, offline {}, probes {}, \
-             servo reinits {}, resets detected {}, link downs {}, reopens {}, missed cycles {}, \
-             longest cycle {} us, targets not sent by the bus {}",
+             servo reinits {}, resets detected {} (suspects {}, position jumps {}), link downs \
+             {}, reopens {}, missed cycles {}, longest cycle {} us, targets not sent by the bus \
+             {}",
             f.corrupted_bytes,
             f.dropped_bytes,
             f.bursts,
@@ -87,6 +88,8 @@ impl Outcome {
             c.probes,
             c.servo_reinits,
             c.resets_detected,
+            c.reset_suspects,
+            c.position_jumps,
             self.lp.link_downs,
             self.lp.reopens,
             self.lp.missed_cycles,
@@ -284,6 +287,41 @@ fn a_servo_that_dies_goes_offline_and_is_reinitialised_when_it_returns() {
         );
         assert!(back - us(1.5) < 400_000);
         assert_eq!(o.lp.link_downs, 0);
+    }
+}
+
+#[test]
+fn a_servo_that_restarts_between_two_reads_is_checked_and_reinitialised_at_once() {
+    // Down for less than `offline_after` reads: never offline, but it comes back reset
+    // (motor off, RAM registers at their defaults). With sync reads (every servo read every
+    // cycle) the missed read makes it suspect: its motor enable is read in the next cycle,
+    // not when its turn of the checks comes (one servo in 5 cycles: up to 150 cycles). The
+    // thesis protocol reads 2 servos a cycle in turn, so a restart of 4 ms is seen by no
+    // read and only the rotation of the checks finds it.
+    for protocol in [BusProtocol::Auto, BusProtocol::Thesis] {
+        let f = SimFaults {
+            servo_down: vec![ServoDown {
+                id: 7,
+                at_s: 1.0,
+                for_s: 0.004,
+            }],
+            ..SimFaults::default()
+        };
+        let o = run(f, protocol, 2.5);
+        o.report(&format!("servo 7 down 1.0 s + 4 ms ({protocol:?})"));
+        common(&o);
+        assert_eq!(o.counters.offline_events, 0, "never offline");
+        assert!(o.counters.resets_detected >= 1);
+        let back = o.whole_again_us(us(1.004)).unwrap();
+        println!(
+            "  every motor on again {:.0} ms after it powered up",
+            (back - us(1.004)) as f64 / 1e3
+        );
+        let bound = match protocol {
+            BusProtocol::Thesis => 2_000_000,
+            _ => 100_000,
+        };
+        assert!(back - us(1.004) < bound);
     }
 }
 

@@ -78,6 +78,9 @@ pub struct SchedulerState {
     /// See `probe_cursor`.
     #[serde(default)]
     pub check_cursor: usize,
+    /// Per servo (bus order): suspect of a reset, its motor enable to be read next cycle.
+    #[serde(default)]
+    pub suspects: Vec<bool>,
 }
 
 /// An echo the old bus was still waiting for.
@@ -166,6 +169,7 @@ impl Scheduler {
             reinit_steps: self.servos[..n].iter().map(|s| s.reinit_step).collect(),
             probe_cursor: self.probe_cursor,
             check_cursor: self.check_cursor,
+            suspects: self.servos[..n].iter().map(|s| s.suspect).collect(),
         })
     }
 
@@ -220,6 +224,9 @@ impl Scheduler {
         self.reinit = s.reinit;
         for (slot, step) in self.servos[..n].iter_mut().zip(&s.reinit_steps) {
             slot.reinit_step = *step;
+        }
+        for (slot, &suspect) in self.servos[..n].iter_mut().zip(&s.suspects) {
+            slot.suspect = suspect;
         }
         self.probe_cursor = s.probe_cursor % n;
         self.check_cursor = s.check_cursor % n;

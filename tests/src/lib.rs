@@ -74,6 +74,16 @@ impl System {
     /// # Panics
     /// If the files cannot be written or the program cannot be started.
     pub fn start(exe: &str, tag: &str, extra: &[&str]) -> System {
+        System::start_with(exe, tag, "", extra)
+    }
+
+    /// As [`System::start`], with `extra_config` (TOML) appended to the configuration file, e.g.
+    /// a `[servo_sim.faults]` table. It must not repeat the tables `start` writes
+    /// (`[teleop]`, `[web]`, `[foxglove]`, `[bus]`).
+    ///
+    /// # Panics
+    /// As [`System::start`].
+    pub fn start_with(exe: &str, tag: &str, extra_config: &str, extra: &[&str]) -> System {
         let dir = tempfile::tempdir().expect("temporary directory");
         let (port, web_port, foxglove_port) = (free_port(), free_port(), free_port());
         let config = dir.path().join("hexapod.toml");
@@ -84,7 +94,7 @@ impl System {
         std::fs::write(
             &config,
             format!(
-                "[teleop]\nport = {port}\n[web]\nport = {web_port}\n[foxglove]\nport = {foxglove_port}\n[bus]\nprotocol = \"thesis\"\n"
+                "[teleop]\nport = {port}\n[web]\nport = {web_port}\n[foxglove]\nport = {foxglove_port}\n[bus]\nprotocol = \"thesis\"\n{extra_config}"
             ),
         )
         .expect("config");

@@ -21,6 +21,7 @@
 use rt_config::JointConfig;
 use rt_config::{BusProtocol, EchoMode};
 use servo_fw::protocol::ErrorCode;
+use servo_fw::protocol::HEADER;
 use servo_fw::registers::Register;
 
 use crate::rules::{frame_us, Rules};
@@ -399,6 +400,10 @@ pub struct Counters {
     /// Of `reset_suspects`: the position jumps.
     #[serde(default)]
     pub position_jumps: u64,
+    /// Bytes dropped after an echo that differed from what was sent, up to the next frame
+    /// header (the rest of a damaged echo, or one shifted by a lost byte).
+    #[serde(default)]
+    pub echo_resync_bytes: u64,
 }
 
 /// A position read differing from the servo's previous one by more than this, plus what it
@@ -666,6 +671,9 @@ pub struct Scheduler {
     /// after all, late, they are consumed as echo, never taken for servo bytes.
     late_echo: [u8; LATE_ECHO_BYTES],
     late_echo_len: usize,
+    /// An echo ended at a byte that differed from what was sent: the bytes after it are
+    /// dropped until the next frame's header begins (see [`Scheduler::on_rx_bytes`]).
+    echo_resync: bool,
     rx: ResponseReceiver,
     rx_raw: [u8; 32],
     rx_raw_len: usize,
@@ -778,6 +786,7 @@ impl Scheduler {
             echo_count: 0,
             late_echo: [0; LATE_ECHO_BYTES],
             late_echo_len: 0,
+            echo_resync: false,
             rx: ResponseReceiver::default(),
             rx_raw: [0; 32],
             rx_raw_len: 0,
@@ -1783,6 +1792,24 @@ impl Scheduler {
         }
     }
 
+    /// The first outstanding echo after the oldest that begins with the oldest's first `at`
+    /// bytes followed by `byte`, by its place in the queue.
+    fn later_echo_matching(&self, at: usize, byte: u8) -> Option<usize> {
+        let first = &self.echoes[0].bytes[..at];
+        (1..self.echo_count).find(|&k| {
+            let e = &self.echoes[k];
+            usize::from(e.len) > at && e.bytes[..at] == *first && e.bytes[at] == byte
+        })
+    }
+
+    /// A collision of frame `f`'s echo: counted, and a write retried.
+    fn collisions_of(&mut self, f: Planned) {
+        self.counters.collisions += 1;
+        if !f.kind.is_read() {
+            self.retry(f);
+        }
+    }
+
     /// Consumes the leading bytes of `rest` that are the late echo owed by expired echoes,
     /// in order; the first byte that differs ends the expectation (that echo never came).
     fn take_late_echo<'b>(&mut self, rest: &'b [u8]) -> &'b [u8] {
@@ -1806,29 +1833,94 @@ impl Scheduler {
     /// (a mismatch is a collision; a failed write is retried at the end of the cycle). Bytes
     /// while a read waits for its response go to the response receiver; any other bytes are
     /// counted as stray.
+    ///
+    /// An echo ends at its first byte that differs from what was sent (a bit error, or a lost
+    /// byte that shifts the rest): the bytes after it are dropped until the next frame's
+    /// header begins, so the echoes after it (the thesis protocol pipelines up to 30 writes)
+    /// are compared from their own first byte. Before, a lost byte shifted every later
+    /// echo of the cycle by one and made each a collision. While resynchronising, the next
+    /// echo is taken to have begun only when its whole header (4 bytes) matched.
     pub fn on_rx_bytes(&mut self, bytes: &[u8], now: u64) {
         // Echoes that expired came first on the wire: their late bytes go before the rest.
         let mut rest = self.take_late_echo(bytes);
-        while !rest.is_empty() && self.echo_count > 0 {
-            let e = &mut self.echoes[0];
-            let need = usize::from(e.len - e.got);
-            let take = need.min(rest.len());
-            let from = usize::from(e.got);
-            if rest[..take] != e.bytes[from..from + take] {
-                e.mismatch = true;
+        loop {
+            // Resynchronising: the next echo begins where its whole header matches.
+            while self.echo_resync && !rest.is_empty() && self.echo_count > 0 {
+                let e = &mut self.echoes[0];
+                if rest[0] == e.bytes[usize::from(e.got)] {
+                    e.got += 1;
+                    rest = &rest[1..];
+                    self.echo_resync = usize::from(e.got) < HEADER.len();
+                } else if e.got > 0 {
+                    // A false start, dropped; the header has no proper prefix that is also a
+                    // suffix of it, so matching starts over at this byte.
+                    self.counters.echo_resync_bytes += u64::from(e.got);
+                    e.got = 0;
+                } else {
+                    self.counters.echo_resync_bytes += 1;
+                    rest = &rest[1..];
+                }
             }
-            e.got += take as u8;
-            rest = &rest[take..];
-            if e.got == e.len {
-                let e = *e;
-                self.echoes.copy_within(1..self.echo_count, 0);
-                self.echo_count -= 1;
-                if e.mismatch {
-                    self.counters.collisions += 1;
-                    if !e.frame.kind.is_read() {
-                        self.retry(e.frame);
+            if rest.is_empty() || self.echo_count == 0 || self.echo_resync {
+                break;
+            }
+            let e = &mut self.echoes[0];
+            let from = usize::from(e.got);
+            let take = (usize::from(e.len) - from).min(rest.len());
+            match rest[..take]
+                .iter()
+                .zip(&e.bytes[from..from + take])
+                .position(|(a, b)| a != b)
+            {
+                None => {
+                    e.got += take as u8;
+                    rest = &rest[take..];
+                    if e.got == e.len {
+                        let e = *e;
+                        self.echoes.copy_within(1..self.echo_count, 0);
+                        self.echo_count -= 1;
+                        if e.mismatch {
+                            self.collisions_of(e.frame);
+                        }
                     }
                 }
+                Some(j) => {
+                    let at = from + j;
+                    e.got = at as u8;
+                    rest = &rest[j..];
+                    if let Some(k) = self.later_echo_matching(at, rest[0]) {
+                        // The bytes so far are also the start of a later echo, and so is this
+                        // one: the echoes before it never came (frames sent into a dead
+                        // line, whose echoes had not yet expired). It goes on from here.
+                        for i in 0..k {
+                            self.collisions_of(self.echoes[i].frame);
+                        }
+                        self.echoes.copy_within(k..self.echo_count, 0);
+                        self.echo_count -= k;
+                        self.echoes[0].got = at as u8;
+                        continue;
+                    }
+                    // This echo ends at the byte that differs; that byte and those after it
+                    // are resynchronised on the next header.
+                    let frame = self.echoes[0].frame;
+                    self.echoes.copy_within(1..self.echo_count, 0);
+                    self.echo_count -= 1;
+                    self.collisions_of(frame);
+                    self.echo_resync = true;
+                }
+            }
+        }
+        if self.echo_resync && self.echo_count == 0 {
+            // No echo outstanding: drop up to the first byte that can begin a frame (the
+            // response's header); the response receiver resynchronises on its own after it.
+            let skip = rest
+                .iter()
+                .position(|&b| b == HEADER[0])
+                .unwrap_or(rest.len());
+            self.counters.echo_resync_bytes += skip as u64;
+            rest = &rest[skip..];
+            if !rest.is_empty() {
+                self.echo_resync = false;
             }
         }
         if rest.is_empty() {
@@ -2748,6 +2840,45 @@ mod tests {
         let c = *rig.s().counters();
         assert_eq!((c.resets_detected, c.reset_suspects), (0, 1));
         assert_eq!(c.rule_violations, 0);
+    }
+
+    #[test]
+    fn an_echo_short_of_a_byte_costs_that_frame_only() {
+        // The thesis protocol: 30 target writes back to back, their echoes pipelined. An
+        // echo that lost a byte must not shift the comparison of the echoes after it (before
+        // the echo resynchronisation, each such loss made every later echo of the cycle a
+        // collision).
+        for at in [0u8, 3, 5, 8, 11] {
+            let cfg = ScheduleConfig {
+                offline_after: u8::MAX,
+                reads_per_cycle: 2,
+                ..ScheduleConfig::default()
+            };
+            let mut rig = Rig::new(cfg, Faults::default());
+            for _ in 0..3 {
+                rig.cycle(Some(true));
+            }
+            rig.io.line.set_faults(Faults {
+                drop_byte_of_nth_echo: 13,
+                drop_byte_at: at,
+                ..Faults::default()
+            });
+            let c0 = *rig.s().counters();
+            let mut frames = 0u64;
+            for _ in 0..20 {
+                frames += u64::from(rig.cycle(Some(true)).frames);
+            }
+            let c = *rig.s().counters();
+            let short = frames / 13;
+            let collisions = c.collisions - c0.collisions;
+            assert!(
+                collisions.abs_diff(short) <= 1,
+                "byte {at}: {collisions} collisions for {short} short echoes ({frames} frames): {c:?}"
+            );
+            assert_eq!(c.rule_violations, 0, "byte {at}");
+            let summary = trace::check(&rig.trace(), Rules::THESIS);
+            assert!(summary.passed(), "byte {at}: {summary}");
+        }
     }
 
     #[test]

@@ -95,6 +95,9 @@ pub struct Faults {
     /// Index of the byte that [`Faults::drop_byte_of_nth_response`] drops (past the end: the
     /// last byte).
     pub drop_byte_at: u8,
+    /// Every n-th host frame's echo loses one byte (the host's receiver misses it, the
+    /// servos heard the frame whole), the byte at `drop_byte_at`; 0: never.
+    pub drop_byte_of_nth_echo: u32,
 }
 
 /// Ideal servos on an ideal 1-wire line: every host byte is echoed at the end of its stop
@@ -262,9 +265,12 @@ impl VirtualLine for IdealServos {
         self.frames += 1;
         let k = self.faults.corrupt_every_nth_echo;
         let corrupt = k > 0 && self.frames.is_multiple_of(k);
+        let d = self.faults.drop_byte_of_nth_echo;
+        let dropped = (d > 0 && self.frames.is_multiple_of(d))
+            .then(|| usize::from(self.faults.drop_byte_at).min(bytes.len().saturating_sub(1)));
         for (j, &byte) in bytes.iter().enumerate() {
             let at = start + (j as u64 + 1) * b;
-            if self.echo {
+            if self.echo && dropped != Some(j) {
                 let v = if corrupt && j == bytes.len() / 2 {
                     byte ^ 0x10
                 } else {

@@ -37,6 +37,7 @@ fn main() {
             corrupt_every_nth_echo: 97,
             drop_byte_of_nth_response: 11,
             drop_byte_at: 6,
+            drop_byte_of_nth_echo: 89,
         }),
         1_000,
     );

@@ -81,6 +81,10 @@ pub struct SchedulerState {
     /// Per servo (bus order): suspect of a reset, its motor enable to be read next cycle.
     #[serde(default)]
     pub suspects: Vec<bool>,
+    /// An echo ended at a differing byte and the line is being resynchronised on the next
+    /// header.
+    #[serde(default)]
+    pub echo_resync: bool,
 }
 
 /// An echo the old bus was still waiting for.
@@ -170,6 +174,7 @@ impl Scheduler {
             probe_cursor: self.probe_cursor,
             check_cursor: self.check_cursor,
             suspects: self.servos[..n].iter().map(|s| s.suspect).collect(),
+            echo_resync: self.echo_resync,
         })
     }
 
@@ -228,6 +233,7 @@ impl Scheduler {
         for (slot, &suspect) in self.servos[..n].iter_mut().zip(&s.suspects) {
             slot.suspect = suspect;
         }
+        self.echo_resync = s.echo_resync;
         self.probe_cursor = s.probe_cursor % n;
         self.check_cursor = s.check_cursor % n;
         for (dst, e) in self.echoes.iter_mut().zip(&s.echoes) {

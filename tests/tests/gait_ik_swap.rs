@@ -118,10 +118,17 @@ fn a_killed_gait_resumes_where_the_feet_are() {
     let bus_start = Instant::now() - Duration::from_secs_f64(bus["uptime_s"].as_f64().unwrap());
     std::thread::sleep(Duration::from_secs(4));
     let mut kills = Vec::new();
-    for n in 1..=3 {
+    // Kills 1-3: gait alone (it resumes from ik's last joint targets); kill 4: ik and gait
+    // together (ik's new publisher has no joint targets: gait resumes from the targets the
+    // bus holds).
+    for n in 1..=4 {
         let s = hexapod_tests::status(&sys).expect("status");
         let gait_pid = process(&s, "gait").unwrap()["pid"].as_u64().unwrap() as u32;
+        let ik_pid = process(&s, "ik").unwrap()["pid"].as_u64().unwrap() as u32;
         let t = bus_start.elapsed().as_micros() as u64;
+        if n == 4 {
+            assert!(hexapod_tests::signal(ik_pid, "KILL"));
+        }
         assert!(hexapod_tests::signal(gait_pid, "KILL"));
         kills.push(t);
         let t_kill = Instant::now();
@@ -129,7 +136,13 @@ fn a_killed_gait_resumes_where_the_feet_are() {
         while t_kill.elapsed() < Duration::from_secs(20) {
             if let Some(s) = sys.wait_all_ready(Duration::from_millis(500)) {
                 let g = process(&s, "gait").unwrap();
-                if g["pid"].as_u64() != Some(u64::from(gait_pid)) && hexapod_tests::is_up(g) {
+                let k = process(&s, "ik").unwrap();
+                let ik_back = n < 4
+                    || (k["pid"].as_u64() != Some(u64::from(ik_pid)) && hexapod_tests::is_up(k));
+                if g["pid"].as_u64() != Some(u64::from(gait_pid))
+                    && hexapod_tests::is_up(g)
+                    && ik_back
+                {
                     back = true;
                     break;
                 }
@@ -146,8 +159,12 @@ fn a_killed_gait_resumes_where_the_feet_are() {
     sys.stop_cleanly(Duration::from_secs(30));
     let log_text = sys.log_text();
     assert!(
-        log_text.matches("gait resumed").count() >= 3,
+        log_text.matches("gait resumed").count() >= 4,
         "the restarts did not resume:\n{log_text}"
+    );
+    assert!(
+        log_text.contains("the bus's targets"),
+        "gait restarted with ik down did not resume from the bus's targets:\n{log_text}"
     );
 
     let log = BusLog::read(&sys.trace).expect("trace");
@@ -169,8 +186,9 @@ fn a_killed_gait_resumes_where_the_feet_are() {
     for (n, &t) in kills.iter().enumerate() {
         let f = figures(&log, &cyc, t, t + WINDOW_US);
         eprintln!(
-            "gait kill {}: largest target step {} counts ({:.2} deg; walking {} counts, \
+            "{} kill {}: largest target step {} counts ({:.2} deg; walking {} counts, \
              {:.2} deg), longest TX gap {} us, longest run of repeated cycles {}",
+            if n == 3 { "ik + gait" } else { "gait" },
             n + 1,
             f.step,
             deg(f.step),

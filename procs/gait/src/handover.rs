@@ -44,12 +44,19 @@
 //!    ([`Resumed::Paused`]);
 //! 3. the **last joint targets** (ik's latest `JointTargets`, which the bus holds): the feet
 //!    by forward kinematics, feet in the air put down in place ([`Resumed::Joints`]);
-//! 4. the **measured joint positions** (the bus's `ServoFeedback` through
+//! 4. the **targets the bus holds** (the bus's `ServoFeedback.target`, every servo's last
+//!    written target, through the joint calibration), when the caller passes them: the
+//!    same as rule 3 from the bus's side, for a restart of gait while ik is down too (ik's
+//!    new publisher has no joint targets yet) ([`Resumed::BusTargets`]);
+//! 5. the **measured joint positions** (the bus's `ServoFeedback` through
 //!    [`measured_angles`], every servo read), when the caller passes them: the same from
-//!    where the servos are ([`Resumed::Positions`]). The gait process does not pass them:
-//!    at the set's first start the servos' power-up positions are no pose to walk from, and
-//!    a restart has ik's joint targets;
-//! 5. nothing of these (the first start of the set): the default feet ([`Resumed::Default`]).
+//!    where the servos are ([`Resumed::Positions`]).
+//!
+//!    The gait process passes 4 and 5 only while the bus says it drives the servos from
+//!    targets it had (`running` or `holding`, [`bus_view_to_resume_from`]). At the set's
+//!    first start the bus is `waiting` (no targets ever), and the servos' power-up positions
+//!    are no pose to walk from;
+//! 6. nothing of these (the first start of the set): the default feet ([`Resumed::Default`]).
 //!
 //! A `GaitState` lives in its publisher's memory (iceoryx2 keeps a publisher's history
 //! itself), so after a `kill -9` of gait there is no state to take over: a restarted gait
@@ -59,8 +66,8 @@
 use hexapod_ik::{Body, JointAngles, LegId};
 use nalgebra::Vector3;
 use shm_types::{
-    gait_role, GaitState, JointTargets, ServoFeedback, TeleopCommand, JOINTS_PER_LEG, LEGS,
-    NOT_AVAILABLE_US, SERVOS,
+    gait_role, BusState, BusStats, GaitState, JointTargets, ServoFeedback, TeleopCommand,
+    JOINTS_PER_LEG, LEGS, NOT_AVAILABLE_US, NO_COUNTS, SERVOS,
 };
 
 use crate::GaitNode;
@@ -90,6 +97,8 @@ pub enum Resumed {
     },
     /// Forward kinematics of the last joint targets.
     Joints,
+    /// Forward kinematics of the targets the bus holds.
+    BusTargets,
     /// Forward kinematics of the measured joint positions.
     Positions,
     /// The default feet.
@@ -103,6 +112,7 @@ impl Resumed {
             Resumed::Handover { .. } => "handover",
             Resumed::Paused { .. } => "paused state",
             Resumed::Joints => "joint targets",
+            Resumed::BusTargets => "the bus's targets",
             Resumed::Positions => "measured positions",
             Resumed::Default => "default feet",
         }
@@ -116,6 +126,8 @@ pub struct ResumeInputs<'a> {
     pub state: Option<&'a GaitState>,
     /// The newest `JointTargets`.
     pub joints: Option<&'a JointTargets>,
+    /// The targets the bus holds (`ServoFeedback.target`), as joint angles.
+    pub bus_targets: Option<&'a [[f64; JOINTS_PER_LEG]; LEGS]>,
     /// The newest `ServoFeedback`, converted to joint angles (every servo read).
     pub positions: Option<&'a [[f64; JOINTS_PER_LEG]; LEGS]>,
     /// The newest `TeleopCommand`.
@@ -152,6 +164,10 @@ pub fn resume(
         node.resume_from_feet(&feet_of(body, &j.angles), inputs.command);
         return Resumed::Joints;
     }
+    if let Some(q) = inputs.bus_targets {
+        node.resume_from_feet(&feet_of(body, q), inputs.command);
+        return Resumed::BusTargets;
+    }
     if let Some(q) = inputs.positions {
         node.resume_from_feet(&feet_of(body, q), inputs.command);
         return Resumed::Positions;
@@ -166,6 +182,51 @@ pub fn feet_of(body: &Body, angles: &[[f64; JOINTS_PER_LEG]; LEGS]) -> [Vector3<
         let leg = LegId::ALL[i];
         body.forward_leg(leg, &JointAngles(angles[i])).point
     })
+}
+
+/// What the bus's view gives to resume from (rules 4 and 5).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct BusView {
+    /// The targets the bus holds, as joint angles, when it holds one for every servo.
+    pub targets: Option<[[f64; JOINTS_PER_LEG]; LEGS]>,
+    /// The measured positions, when every servo has been read.
+    pub positions: Option<[[f64; JOINTS_PER_LEG]; LEGS]>,
+}
+
+/// The bus's held targets and measured joint angles to resume from (rules 4 and 5), only
+/// while the bus drives the servos from targets it had (`stats` says `running` or
+/// `holding`: the motors are on and hold a pose the gait once planned); nothing at the set's
+/// first start (`waiting`), after motors-off or while the line is down.
+pub fn bus_view_to_resume_from(
+    robot: &rt_config::RobotConfig,
+    stats: Option<&BusStats>,
+    fb: Option<&ServoFeedback>,
+) -> BusView {
+    let driving =
+        stats.is_some_and(|s| matches!(s.state(), Ok(BusState::Running | BusState::Holding)));
+    match fb {
+        Some(fb) if driving && fb.stamp.seq > 0 => BusView {
+            targets: angles_of(robot, &fb.target),
+            positions: measured_angles(robot, fb),
+        },
+        _ => BusView::default(),
+    }
+}
+
+/// Joint angles of 30 servo positions in bus order, `None` if one is [`NO_COUNTS`].
+fn angles_of(
+    robot: &rt_config::RobotConfig,
+    counts: &[u16; SERVOS],
+) -> Option<[[f64; JOINTS_PER_LEG]; LEGS]> {
+    let mut q = [[0.0; JOINTS_PER_LEG]; LEGS];
+    for (k, &c) in counts.iter().enumerate() {
+        if c == NO_COUNTS {
+            return None;
+        }
+        let (leg, joint) = (k / JOINTS_PER_LEG, k % JOINTS_PER_LEG);
+        q[leg][joint] = robot.joint(leg, joint)?.counts_to_theta(c);
+    }
+    Some(q)
 }
 
 /// The joint angles of a `ServoFeedback` through the joint calibration of `robot`, when every
@@ -183,4 +244,123 @@ pub fn measured_angles(
         q[leg][joint] = robot.joint(leg, joint)?.counts_to_theta(counts);
     }
     Some(q)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A feedback sample with every servo read at the angles `q`.
+    fn feedback_at(
+        robot: &rt_config::RobotConfig,
+        q: &[[f64; JOINTS_PER_LEG]; LEGS],
+    ) -> ServoFeedback {
+        let mut fb = ServoFeedback::default();
+        fb.stamp.seq = 7;
+        for k in 0..SERVOS {
+            let (leg, joint) = (k / JOINTS_PER_LEG, k % JOINTS_PER_LEG);
+            fb.position[k] = robot
+                .joint(leg, joint)
+                .unwrap()
+                .theta_to_counts(q[leg][joint])
+                .counts;
+            fb.position_age_us[k] = 3_000;
+            fb.target[k] = NO_COUNTS;
+        }
+        fb
+    }
+
+    fn stats(state: BusState) -> BusStats {
+        BusStats {
+            state: state as u8,
+            ..BusStats::default()
+        }
+    }
+
+    fn close(a: &[[f64; JOINTS_PER_LEG]; LEGS], b: &[[f64; JOINTS_PER_LEG]; LEGS]) -> bool {
+        // One count is 360° / 48496.
+        a.iter()
+            .flatten()
+            .zip(b.iter().flatten())
+            .all(|(x, y)| (x - y).abs() < 2e-4)
+    }
+
+    #[test]
+    fn the_bus_view_is_taken_only_while_the_bus_drives_the_servos() {
+        let cfg = rt_config::Config::default();
+        let robot = &cfg.robot;
+        let q = [[0.05, 0.35, -0.7, 0.1, -0.05]; LEGS];
+        let held = [[0.08, 0.3, -0.65, 0.12, -0.02]; LEGS];
+        let mut fb = feedback_at(robot, &q);
+        let view = bus_view_to_resume_from(robot, Some(&stats(BusState::Running)), Some(&fb));
+        assert!(view.targets.is_none(), "no targets in the sample");
+        assert!(close(&view.positions.unwrap(), &q));
+        for k in 0..SERVOS {
+            let (leg, joint) = (k / JOINTS_PER_LEG, k % JOINTS_PER_LEG);
+            fb.target[k] = robot
+                .joint(leg, joint)
+                .unwrap()
+                .theta_to_counts(held[leg][joint])
+                .counts;
+        }
+        for state in [BusState::Running, BusState::Holding] {
+            let view = bus_view_to_resume_from(robot, Some(&stats(state)), Some(&fb));
+            assert!(close(&view.targets.unwrap(), &held), "{state:?}");
+            assert!(close(&view.positions.unwrap(), &q), "{state:?}");
+        }
+        // The first start (no targets ever), motors off, a dead line: no pose to walk from.
+        for state in [BusState::Waiting, BusState::MotorsOff, BusState::LinkDown] {
+            let view = bus_view_to_resume_from(robot, Some(&stats(state)), Some(&fb));
+            assert_eq!(view, BusView::default(), "{state:?}");
+        }
+        assert_eq!(
+            bus_view_to_resume_from(robot, None, Some(&fb)),
+            BusView::default()
+        );
+        let running = stats(BusState::Running);
+        assert_eq!(
+            bus_view_to_resume_from(robot, Some(&running), None),
+            BusView::default()
+        );
+        // A servo never read, one never written.
+        let mut partial = fb;
+        partial.position_age_us[12] = NOT_AVAILABLE_US;
+        partial.target[3] = NO_COUNTS;
+        let view = bus_view_to_resume_from(robot, Some(&running), Some(&partial));
+        assert_eq!(view, BusView::default());
+    }
+
+    #[test]
+    fn without_joint_targets_a_restart_stands_on_the_bus_targets_or_positions() {
+        let cfg = rt_config::Config::default();
+        let body = Body::from_config(&cfg.robot).unwrap();
+        let q = [[0.05, 0.35, -0.7, 0.1, -0.05]; LEGS];
+        let held = [[0.08, 0.3, -0.65, 0.12, -0.02]; LEGS];
+        for (targets, want_how, want_q) in [
+            (Some(held), Resumed::BusTargets, held),
+            (None, Resumed::Positions, q),
+        ] {
+            let mut node = GaitNode::new(&cfg).unwrap();
+            let inputs = ResumeInputs {
+                bus_targets: targets.as_ref(),
+                positions: Some(&q),
+                ..ResumeInputs::default()
+            };
+            assert_eq!(resume(&mut node, &body, 0, 0, &inputs), want_how);
+            // Its first step stands on the feet of those angles (none was in the air).
+            let feet = node.on_tick(node.next_tick_ns());
+            for (leg, w) in feet_of(&body, &want_q).iter().enumerate() {
+                let got = Vector3::from(feet.feet[leg]);
+                assert!(
+                    (got - w).norm() < 1e-3,
+                    "{want_how:?} leg {leg}: {got:?} vs {w:?}"
+                );
+            }
+        }
+        let mut fresh = GaitNode::new(&cfg).unwrap();
+        assert_eq!(
+            resume(&mut fresh, &body, 0, 0, &ResumeInputs::default()),
+            Resumed::Default
+        );
+    }
 }

@@ -5,8 +5,9 @@
 //! `Degraded` while the teleop watchdog holds the robot.
 //!
 //! Start and stop follow [`crate::handover`]: a fresh start gathers for up to
-//! [`GATHER_NS`] what it can resume from (ik's last joint targets, the latest command) and
-//! applies the resume rule; a swap candidate (`HEXAPOD_SWAP_FROM` set) stands by, publishing only
+//! [`GATHER_NS`] what it can resume from (ik's last joint targets, the latest command; the
+//! bus's measured positions when there are no joint targets and the bus drives the servos)
+//! and applies the resume rule; a swap candidate (`HEXAPOD_SWAP_FROM` set) stands by, publishing only
 //! a STANDBY sample, until the driving process hands over its FINAL state (or falls silent).
 //! A driving process asked to stop while a standby waits publishes its FINAL state and waits
 //! (at most [`HANDOVER_WAIT_NS`]) until the standby has taken over.
@@ -16,11 +17,13 @@ use hexapod_node::{clock, Flow, NodeArgs, NodeError, Process, Wake};
 use iceoryx2::port::subscriber::Subscriber;
 use shm_types::ipc::{self, Ipc};
 use shm_types::{
-    gait_role, FootTargets, GaitState, JointTargets, ProcessKind, ProcessState, TeleopCommand,
-    Topic,
+    gait_role, BusStats, FootTargets, GaitState, JointTargets, ProcessKind, ProcessState,
+    ServoFeedback, TeleopCommand, Topic,
 };
 
-use crate::handover::{resume, ResumeInputs, Resumed, HANDOVER_WAIT_NS, STANDBY_SILENCE_NS};
+use crate::handover::{
+    bus_view_to_resume_from, resume, ResumeInputs, Resumed, HANDOVER_WAIT_NS, STANDBY_SILENCE_NS,
+};
 use crate::node::GaitNode;
 
 /// A fresh start waits at most this long for ik's last joint targets (ik's publisher hands
@@ -66,6 +69,11 @@ pub fn run(args: GaitArgs) -> Result<(), NodeError> {
     let states = p.subscriber::<GaitState>()?;
     let mut state_tx = p.publisher::<GaitState>(false)?;
     let joints = p.subscriber::<JointTargets>()?;
+    // The bus's view, for rule 4 of the resume; dropped once the process drives.
+    let mut bus_view = Some((
+        p.subscriber::<ServoFeedback>()?,
+        p.subscriber::<BusStats>()?,
+    ));
     let pid = std::process::id();
     let mut msg = GaitState {
         pid,
@@ -136,10 +144,21 @@ pub fn run(args: GaitArgs) -> Result<(), NodeError> {
                 last_joints = ipc::latest(&joints).ok().flatten();
             }
             let command = latest_command(&commands, &mut other_errors);
+            // Rules 4 and 5 (a restart while ik is down too): the targets the bus holds, or
+            // where the servos are, if the bus drives them from targets it had.
+            let view = match bus_view.take() {
+                Some((feedback, bus_stats)) if last_joints.is_none() && other.is_none() => {
+                    let stats = ipc::latest(&bus_stats).ok().flatten();
+                    let fb = ipc::latest(&feedback).ok().flatten();
+                    bus_view_to_resume_from(&cfg.robot, stats.as_ref(), fb.as_ref())
+                }
+                _ => Default::default(),
+            };
             let inputs = ResumeInputs {
                 state: other.as_ref(),
                 joints: last_joints.as_ref(),
-                positions: None,
+                bus_targets: view.targets.as_ref(),
+                positions: view.positions.as_ref(),
                 command: command.as_ref(),
             };
             let how = resume(&mut gait, &body, max_age_ns, now, &inputs);

@@ -590,6 +590,18 @@ impl ServoFeedback {
         self.error.map(ServoErrorCode::try_from)
     }
 
+    /// The servos whose last response carried [`ServoErrorCode::Protection`] (the over-current
+    /// or over-temperature protection tripped and latched: motor off until re-enabled), bit
+    /// `i` for servo index `i` (`leg * 5 + joint`).
+    pub fn protection_tripped(&self) -> u32 {
+        const _: () = assert!(SERVOS <= 32);
+        self.error
+            .iter()
+            .enumerate()
+            .filter(|(_, &e)| e == ServoErrorCode::Protection.code())
+            .fold(0, |m, (i, _)| m | 1 << i)
+    }
+
     /// The link state of every servo.
     pub fn links(&self) -> [Result<LinkState, UnknownCode>; SERVOS] {
         self.link.map(LinkState::try_from)

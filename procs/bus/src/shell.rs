@@ -256,7 +256,7 @@ pub fn run(args: &BusArgs) -> Result<(), NodeError> {
             }
             // Servos whose last response carries error 2: the protection tripped and latched,
             // the motor is off until the bus enables it again. The bus is degraded meanwhile.
-            let tripped = protection_tripped(&t.feedback);
+            let tripped = t.feedback.protection_tripped();
             if tripped != tripped_was {
                 let new = tripped & !tripped_was;
                 if new != 0 {
@@ -586,17 +586,7 @@ impl RtThread {
     }
 }
 
-/// Servos (bit `leg * 5 + joint`) whose last response carried [`ServoErrorCode::Protection`].
-fn protection_tripped(f: &ServoFeedback) -> u32 {
-    const _: () = assert!(shm_types::SERVOS <= 32);
-    f.error
-        .iter()
-        .enumerate()
-        .filter(|(_, &e)| e == ServoErrorCode::Protection.code())
-        .fold(0, |m, (i, _)| m | 1 << i)
-}
-
-/// `leg 1 joint 3, leg 2 joint 1`: the servos of a [`protection_tripped`] mask (legs and
+/// `leg 1 joint 3, leg 2 joint 1`: the servos of a [`ServoFeedback::protection_tripped`] mask (legs and
 /// joints counted from 1, as `hexapod status` prints them).
 fn servo_list(mask: u32) -> String {
     let per_leg = shm_types::JOINTS_PER_LEG;
@@ -614,11 +604,11 @@ mod protection_tests {
     #[test]
     fn tripped_servos_are_named_by_leg_and_joint() {
         let mut f = ServoFeedback::default();
-        assert_eq!(protection_tripped(&f), 0);
+        assert_eq!(f.protection_tripped(), 0);
         f.error[2] = ServoErrorCode::Protection.code();
         f.error[7] = ServoErrorCode::Protection.code();
         f.error[8] = ServoErrorCode::Crc.code();
-        let m = protection_tripped(&f);
+        let m = f.protection_tripped();
         assert_eq!(m, 1 << 2 | 1 << 7);
         assert_eq!(servo_list(m), "leg 1 joint 3, leg 2 joint 3");
     }

@@ -516,6 +516,13 @@ pub fn status_table(s: &StatusReport) -> String {
                 b.servos_offline
             );
         }
+        if !b.servos_tripped.is_empty() {
+            let _ = writeln!(
+                out,
+                "bus: servos whose protection tripped (error 2, motor off until re-enabled): {:?}",
+                b.servos_tripped
+            );
+        }
     }
     if let Some(m) = &s.motion {
         let _ = writeln!(
@@ -825,6 +832,7 @@ mod tests {
                 latency_p99_ms: Some(15.1),
                 faults: [("timeouts".to_owned(), 2), ("clamps".to_owned(), 0)].into(),
                 servos_offline: vec![7],
+                servos_tripped: vec![12, 13],
             }),
             motion: Some(MotionReport {
                 gait: "tripod".into(),
@@ -898,6 +906,13 @@ mod tests {
         );
         assert!(
             t.contains("  leg 6:      -      -      -      -      -"),
+            "{t}"
+        );
+        assert!(t.contains("servos offline (probed"), "{t}");
+        assert!(
+            t.contains(
+                "servos whose protection tripped (error 2, motor off until re-enabled): [12, 13]"
+            ),
             "{t}"
         );
     }

@@ -205,6 +205,11 @@ pub struct BusReport {
     /// Bus IDs of the servos the bus has marked offline (docs/RELIABILITY.md).
     #[serde(default)]
     pub servos_offline: Vec<u8>,
+    /// Bus IDs of the servos whose last response reported a protection trip (error 2:
+    /// over-current or over-temperature, motor off until the bus re-enables it); the bus's
+    /// heartbeat is `degraded` meanwhile.
+    #[serde(default)]
+    pub servos_tripped: Vec<u8>,
 }
 
 /// Motion as last applied by gait (from its foot targets).

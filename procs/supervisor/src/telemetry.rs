@@ -487,17 +487,20 @@ impl Telemetry for IceoryxTelemetry {
         ] {
             faults.insert(k.to_owned(), v);
         }
-        let servos_offline = (0..32)
-            .filter(|i| s.offline_mask & (1 << i) != 0)
-            .map(|i: usize| {
-                self.joint_config
-                    .as_ref()
-                    .and_then(|c| c.get(i / JOINTS_PER_LEG)?.get(i % JOINTS_PER_LEG))
-                    .map_or(i as u8 + 1, |j| j.servo_id)
-            })
-            .collect();
+        let ids_of = |mask: u32| -> Vec<u8> {
+            (0..32)
+                .filter(|i| mask & (1 << i) != 0)
+                .map(|i: usize| {
+                    self.joint_config
+                        .as_ref()
+                        .and_then(|c| c.get(i / JOINTS_PER_LEG)?.get(i % JOINTS_PER_LEG))
+                        .map_or(i as u8 + 1, |j| j.servo_id)
+                })
+                .collect()
+        };
         Some(BusReport {
-            servos_offline,
+            servos_offline: ids_of(s.offline_mask),
+            servos_tripped: ids_of(self.last_feedback.map_or(0, |f| f.protection_tripped())),
             state: s
                 .state()
                 .map_or_else(|e| e.to_string(), |st| st.name().to_owned()),

@@ -30,9 +30,7 @@ use hexapod_node::signals::Stop;
 use hexapod_node::{Flow, Health, NodeError, Process, RealTime};
 use iceoryx2::prelude::SignalHandlingMode;
 use shm_types::ipc::{self, Ipc};
-use shm_types::{
-    BusStats, Instance, JointTargets, ProcessKind, ProcessState, ServoErrorCode, ServoFeedback,
-};
+use shm_types::{BusStats, Instance, JointTargets, ProcessKind, ProcessState, ServoFeedback};
 
 use crate::bus_loop::BusLoop;
 use crate::cli::BusArgs;
@@ -600,6 +598,7 @@ fn servo_list(mask: u32) -> String {
 #[cfg(test)]
 mod protection_tests {
     use super::*;
+    use shm_types::ServoErrorCode;
 
     #[test]
     fn tripped_servos_are_named_by_leg_and_joint() {

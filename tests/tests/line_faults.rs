@@ -60,6 +60,22 @@ fn the_walk_survives_line_noise_a_dead_servo_and_a_brownout() {
         }
         std::thread::sleep(Duration::from_millis(100));
     }
+    // The noise goes on: a servo can be offline for a moment (three reads in a row lost)
+    // at any time. Whole again means: running with none offline within a few seconds.
+    let whole_by = Instant::now() + Duration::from_secs(5);
+    while Instant::now() < whole_by {
+        let whole = last.as_ref().is_some_and(|s: &serde_json::Value| {
+            s["bus"]["state"] == "running"
+                && s["bus"]["servos_offline"]
+                    .as_array()
+                    .is_some_and(Vec::is_empty)
+        });
+        if whole {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        last = hexapod_tests::status(&sys).or(last);
+    }
     let last = last.expect("status answered");
     let bus = &last["bus"];
     eprintln!(

@@ -94,9 +94,13 @@ pub struct BusConfig {
 
 /// Position-controller settings the bus writes to every servo, by broadcast, each time it
 /// enables the motors (at start, after motors-off and after a re-initialisation), before
-/// the motor-enable writes (`[bus.gains]`). A key left out is not written: the servo keeps its
-/// power-up value (the thesis's gains K_P 4, K_I 0.0001, K_D 0.01, and 0 for the extensions
-/// K_V, K_F, K_A and the limits). Every value must be finite and >= 0. Registers 24–28 are
+/// the motor-enable writes (`[bus.gains]`). A setting that is `None` is not written: the servo
+/// keeps its power-up value (the thesis's gains K_P 4, K_I 0.0001, K_D 0.01, and 0 for the
+/// extensions K_V, K_F, K_A and the limits). The built-in configuration sets all eight to the
+/// values tuned on the simulated RDS3225 (K_P 16, K_I 20, K_D 0.02, K_V 0.73, K_F 0.09,
+/// K_A 0.018, 7 rad/s, 150 rad/s²; `defaults.toml` says why), so a file's `[bus.gains]`
+/// changes only the keys it names; the thesis's behaviour needs all eight set to the power-up
+/// values. Every value must be finite and >= 0. Registers 24–28 are
 /// extensions (docs/PROTOCOL.md): a servo with the thesis firmware refuses them, which the
 /// bus reports as a warning. Units: K_P V/V, K_I 1/s, K_D s, K_V V·s/rad, K_F V,
 /// K_A V·s²/rad (servo_fw::pid, servo_fw::limiter).

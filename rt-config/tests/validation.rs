@@ -136,20 +136,43 @@ k_p = 4.0
 ",
         "bus.gains.k_p",
     );
+    // A file's keys merge over the built-in (tuned) settings; the thesis's gains back.
     let c = Config::from_toml_str(
         "[bus.gains]
-kp = 16.0
-ka = 0.018
+kp = 4.0
+ki = 0.0001
+kd = 0.01
+ka = 0.0
 ",
         "test.toml",
     )
     .unwrap();
-    assert_eq!((c.bus.gains.kp, c.bus.gains.ka), (Some(16.0), Some(0.018)));
-    assert_eq!(c.bus.gains.ki, None, "a key left out is not written");
+    assert_eq!((c.bus.gains.kp, c.bus.gains.ka), (Some(4.0), Some(0.0)));
     assert_eq!(
-        Config::default().bus.gains,
-        rt_config::ServoGains::default()
+        c.bus.gains.kv,
+        Some(0.73),
+        "a key left out keeps the default"
     );
+}
+
+#[test]
+fn built_in_servo_gains_are_the_tuned_ones() {
+    let g = Config::default().bus.gains;
+    let all: Vec<_> = g.entries().iter().map(|(k, _, v)| (*k, *v)).collect();
+    assert_eq!(
+        all,
+        [
+            ("kp", Some(16.0)),
+            ("ki", Some(20.0)),
+            ("kd", Some(0.02)),
+            ("kv", Some(0.73)),
+            ("kf", Some(0.09)),
+            ("ka", Some(0.018)),
+            ("speed_limit_radps", Some(7.0)),
+            ("accel_limit_radps2", Some(150.0)),
+        ]
+    );
+    assert_eq!(Config::default().gait.lift_time_s, 0.25);
 }
 
 #[test]
@@ -222,7 +245,12 @@ fn gait_timing_rules() {
     // Lift plus placement exceed the tripod swing T/2 = 0.5 s.
     expect_key("[gait]\nlift_time_s = 0.3\n", "gait.lift_time_s");
     assert!(Config::from_toml_str("[gait]\nlift_time_s = 0.25\n", "t").is_ok());
-    expect_key("[gait]\nperiod_s = 0.2\n", "gait.period_s");
+    // The compute step must be shorter than the lift time (0.25 s by default).
+    expect_key("[gait]\nperiod_s = 0.25\n", "gait.period_s");
+    expect_key(
+        "[gait]\nlift_time_s = 0.15\nperiod_s = 0.2\n",
+        "gait.period_s",
+    );
     expect_key("[gait]\naccel_max_mps2 = 0.0\n", "gait.accel_max_mps2");
     expect_key(
         "[gait]\nmax_yaw_rate_radps = -1.0\n",

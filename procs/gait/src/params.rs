@@ -48,7 +48,7 @@ impl Default for GaitParams {
     fn default() -> Self {
         GaitParams {
             step_time: 1.0,
-            lift_time: 0.15,
+            lift_time: 0.25,
             lift_height: 0.03,
             accel_max: 1.5,
             max_speed: 0.08,

@@ -391,9 +391,11 @@ mod tests {
         let b = record(&log, &cfg, &Options::default()).unwrap();
         assert_eq!(a.trace_text(), b.trace_text());
         assert!(a.end_us >= 300_000);
-        // The protocol-version probe, then 5.84 ms sync cycles (sync write + sync read),
-        // one in five with a motor-enable read after them (the brown-out check).
-        assert!((44..=53).contains(&a.stats.cycles), "{:?}", a.stats);
+        // The protocol-version probe, the enabling cycle with the eight broadcast writes of
+        // the built-in `[bus.gains]` (each servo is busy 2 ms after one), then 5.84 ms sync
+        // cycles (sync write + sync read), one in five with a motor-enable read after them
+        // (the brown-out check).
+        assert!((42..=53).contains(&a.stats.cycles), "{:?}", a.stats);
         let s = a.check();
         assert!(s.passed(), "{s}");
         assert!(s.line_faults.is_empty(), "{s}");

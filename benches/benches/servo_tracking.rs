@@ -1,13 +1,16 @@
 //! Servo tracking during the walk (issue 12, part 3): how far the servos' read-back positions
 //! are from the targets last written to them, the peak motor currents, and a 90° step, with
-//! the thesis's gains and with the feed-forward gains of the firmware's registers 24 and 25.
+//! the thesis's gains and with the feed-forward gains and set-point limits of the firmware's
+//! registers 24–28 (the built-in `[bus.gains]` among them).
 //!
 //! In virtual time, deterministic (the machine's load does not enter). The walk is the host
 //! side of a recorded replay trace (`tests/traces/walk-tripod.trace` and `turn.trace`: the
 //! gait, IK and bus scheduler's frames, which do not depend on the servos' answers), fed to
 //! fresh simulated servos (`servo-sim`'s `BusSim`: the real firmware and plant, the replay's
 //! configuration) at their recorded times, shifted by 100 ms so that broadcast writes of the
-//! case's gains can go first, as a bus writes them at enable time. Every 1 ms every servo whose
+//! case's gains can go first, as a bus writes them at enable time (the recorded trace's own
+//! `[bus.gains]` writes, the built-in ones, are left out so that each case keeps its own).
+//! Every 1 ms every servo whose
 //! motor is on is sampled: present position (register 3, the firmware's calibrated reading)
 //! minus the target last written to it, in degrees, from 0.5 s after its motor was switched
 //! on ("after start-up": the first move takes each servo from where it stood at power-up to
@@ -24,12 +27,15 @@
 //! interval trails the target by one write period, 5.84 ms with sync writes) and the limits
 //! cause, not the motor.
 //!
-//! The walk comes twice: as recorded (the default gait timing, `gait.lift_time_s` 0.15 s),
-//! and re-recorded here from the same teleop logs (`walk-tripod.log`, `turn.log`) with the
-//! lift and placement stretched to `gait.lift_time_s` = 0.25 s, the longest the tripod's
-//! T/2 swing allows. The target speeds of both are printed first: the recorded walk asks up
-//! to 628°/s of the femur servos, more than the motor's no-load speed at 6 V (462°/s,
-//! `MotorParams::rds3225`).
+//! The walk comes twice: as recorded (the default gait timing, `gait.lift_time_s` 0.25 s,
+//! the longest the tripod's T/2 swing allows), and re-recorded here from the same teleop logs
+//! (`walk-tripod.log`, `turn.log`) with the thesis's timing, `gait.lift_time_s` = 0.15 s. The
+//! target speeds of both are printed first: the thesis's timing asks up to 628°/s of the femur
+//! servos, more than the motor's no-load speed at 6 V (462°/s, `MotorParams::rds3225`).
+//!
+//! Last, the issue's own measurement: the bus's position reads in the replay pipeline (gait,
+//! IK, bus, simulated servos) of both logs, with the built-in configuration (the tuned
+//! `[bus.gains]`) and with the thesis's gains written explicitly.
 //!
 //! `cargo bench -p hexapod-benches --bench servo_tracking`
 
@@ -132,7 +138,11 @@ fn walk(trace: &Trace, sim: &SimConfig, case: &Case, out: &mut Walk) {
             *next += SAMPLE_US;
         }
     };
-    for r in trace.records.iter().filter(|r| r.dir == Dir::Tx) {
+    for r in trace
+        .records
+        .iter()
+        .filter(|r| r.dir == Dir::Tx && !is_gain_write(&r.bytes))
+    {
         let t = r.t_us + OFFSET_US;
         sample_to(&mut bus, t, &target, &mut next_sample);
         bus.advance(t);
@@ -165,6 +175,27 @@ fn walk(trace: &Trace, sim: &SimConfig, case: &Case, out: &mut Walk) {
             out.trips += s.firmware().counters().protection_trips;
         }
     }
+}
+
+/// Whether `bytes` is a write of one of the controller settings (`[bus.gains]`: registers
+/// 7–9, 24–28), which the bus sends at enable time.
+fn is_gain_write(bytes: &[u8]) -> bool {
+    const GAINS: [Register; 8] = [
+        Register::Kp,
+        Register::Ki,
+        Register::Kd,
+        Register::Kv,
+        Register::Kf,
+        Register::Ka,
+        Register::SpeedLimit,
+        Register::AccelLimit,
+    ];
+    matches!(
+        AnyRequest::parse_bytes(bytes),
+        Ok(AnyRequest::Single(req))
+            if matches!(req.op, Operation::Write(_))
+                && GAINS.iter().any(|g| *g as u8 == req.register)
+    )
 }
 
 fn pct(sorted: &[f64], q: f64) -> f64 {
@@ -211,20 +242,18 @@ fn target_speeds(trace: &Trace) -> Vec<f64> {
     out
 }
 
-/// The tuned settings as a user writes them (`[bus.gains]`, docs/PROTOCOL.md), with the
-/// slower lift the motor can follow.
-const TUNED_TOML: &str = "\
-[gait]
-lift_time_s = 0.25
+/// The thesis's gains as a user writes them over the built-in (tuned) `[bus.gains]`: every
+/// setting at the firmware's power-up value (rt-config/src/defaults.toml).
+const THESIS_GAINS_TOML: &str = "\
 [bus.gains]
-kp = 16.0
-ki = 20.0
-kd = 0.02
-kv = 0.73
-kf = 0.09
-ka = 0.018
-speed_limit_radps = 7.0
-accel_limit_radps2 = 220.0
+kp = 4.0
+ki = 0.0001
+kd = 0.01
+kv = 0.0
+kf = 0.0
+ka = 0.0
+speed_limit_radps = 0.0
+accel_limit_radps2 = 0.0
 ";
 
 /// The errors the bus itself sees in a recorded trace: each position read (a 2-byte
@@ -304,11 +333,18 @@ fn main() {
             trace::parse(&text).expect("trace parses")
         })
         .collect();
-    let mut slow_lift = project.clone();
-    slow_lift.gait.lift_time_s = 0.25;
+    assert_eq!(
+        project.gait.lift_time_s, 0.25,
+        "the recorded walk is the default timing"
+    );
+    let mut thesis_lift = project.clone();
+    thesis_lift.gait.lift_time_s = 0.15;
     let walks = [
-        ("recorded walk (lift_time_s 0.15)", recorded),
-        ("walk with lift_time_s 0.25", rerecord(&root, &slow_lift)),
+        ("recorded walk (default, lift_time_s 0.25)", recorded),
+        (
+            "walk re-recorded with the thesis's lift_time_s 0.15",
+            rerecord(&root, &thesis_lift),
+        ),
     ];
     println!("## Target speeds asked by the walks (consecutive target writes)\n");
     println!("| walk | writes | p50 °/s | p90 °/s | p99 °/s | max °/s | > 390°/s |");
@@ -391,6 +427,19 @@ fn main() {
             limits: limited,
         },
         Case {
+            name: "**limits 7 rad/s, 150 rad/s² + K_V, K_F, K_A 0.018, K_P 16, K_I 20, K_D 0.02 (the built-in `[bus.gains]`)**",
+            gains: PidGains {
+                kp: 16.0,
+                ki: 20.0,
+                kd: 0.02,
+            },
+            ff: ffa,
+            limits: Limits {
+                accel_rad_s2: 150.0,
+                ..limited
+            },
+        },
+        Case {
             name: "limits 7 rad/s, 220 rad/s² + K_V, K_F, K_A 0.018, K_P 16, K_I 20, K_D 0.02",
             gains: PidGains {
                 kp: 16.0,
@@ -449,19 +498,33 @@ fn main() {
     }
     println!("## From the bus's own position reads (the issue's measurement)\n");
     println!(
-        "The replay pipeline (gait, IK, bus, simulated servos) as recorded: the default \
-         configuration (thesis gains: nothing in `[bus.gains]`), and the tuned one \
-         (`[bus.gains]` written by the bus at enable time, `gait.lift_time_s` 0.25):\n"
+        "The replay pipeline (gait, IK, bus, simulated servos) as recorded: the built-in \
+         configuration (the tuned `[bus.gains]`, written by the bus at enable time, \
+         `gait.lift_time_s` 0.25), and the thesis's gains written explicitly, at both lift \
+         times:\n"
     );
     println!("| configuration | reads | p50 ° | p90 ° | max ° |");
     println!("|---|---|---|---|---|");
-    let tuned = rt_config::Config::from_toml_str(TUNED_TOML, "servo_tracking (tuned)")
-        .expect("the tuned configuration is valid");
+    let thesis_gains =
+        rt_config::Config::from_toml_str(THESIS_GAINS_TOML, "servo_tracking (thesis gains)")
+            .expect("the thesis gains are a valid configuration");
+    let mut thesis_all = thesis_gains.clone();
+    thesis_all.gait.lift_time_s = 0.15;
     let defaults = rerecord(&root, &project);
-    let tuned_walk = rerecord(&root, &tuned);
+    let default_thesis_lift = rerecord(&root, &thesis_lift);
+    let thesis_walk = rerecord(&root, &thesis_gains);
+    let thesis_all_walk = rerecord(&root, &thesis_all);
     for (name, traces) in [
-        ("default (thesis gains)", &defaults),
-        ("tuned `[bus.gains]`, lift_time_s 0.25", &tuned_walk),
+        (
+            "**default (tuned `[bus.gains]`, lift_time_s 0.25)**",
+            &defaults,
+        ),
+        ("default gains, lift_time_s 0.15", &default_thesis_lift),
+        ("thesis gains, lift_time_s 0.25", &thesis_walk),
+        (
+            "thesis gains, lift_time_s 0.15 (the thesis's configuration)",
+            &thesis_all_walk,
+        ),
     ] {
         let mut e: Vec<f64> = traces.iter().flat_map(bus_read_errors).collect();
         e.sort_by(f64::total_cmp);

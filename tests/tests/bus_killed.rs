@@ -15,9 +15,13 @@
 
 use std::time::{Duration, Instant};
 
+use hexapod_bus::schedule::RESUME_DEG_PER_S;
 use hexapod_tests::{process, BusLog, System};
 
 const EXE: &str = env!("CARGO_BIN_EXE_hexapod-under-test");
+
+/// The planner's period (the default `gait.period_s`), µs.
+const PERIOD_US: u64 = 10_000;
 
 #[test]
 fn a_killed_bus_is_restarted_and_appends_to_the_trace() {
@@ -109,7 +113,12 @@ fn a_killed_bus_is_restarted_and_appends_to_the_trace() {
             across = across.max(w[k].counts.abs_diff(w[k - 1].counts));
         }
         for p in w.windows(2) {
-            let d = p[1].counts.abs_diff(p[0].counts);
+            // Per 10 ms planner period: a write that came late carries more than one period's
+            // motion (the ramp's rule is a speed; a slow first cycle of the new process lets
+            // it move further), and is counted per period (a faster one is never scaled up).
+            let dt = (p[1].t_us - p[0].t_us).max(PERIOD_US);
+            let d = u64::from(p[1].counts.abs_diff(p[0].counts)) * PERIOD_US / dt;
+            let d = u16::try_from(d).unwrap_or(u16::MAX);
             if p[0].t_us >= r.t_us && p[1].t_us < r.t_us + 1_000_000 {
                 ramp = ramp.max(d);
             } else if p[0].t_us > 2_000_000 && (p[1].t_us < r.t_us || p[0].t_us > r.t_us) {
@@ -122,7 +131,7 @@ fn a_killed_bus_is_restarted_and_appends_to_the_trace() {
         "bus restart: line silent {silent} us; first target {resume} us after the last frame \
          (positions read first); largest step from the measured position to the first target \
          {first_step} counts ({:.2} deg), between targets in the second after {ramp} ({:.2} \
-         deg), walking elsewhere {walking} ({:.2} deg); last target before to first \
+         deg per 10 ms), walking elsewhere {walking} ({:.2} deg per 10 ms); last target before to first \
          after {across} ({:.2} deg)",
         deg(first_step),
         deg(ramp),
@@ -130,11 +139,15 @@ fn a_killed_bus_is_restarted_and_appends_to_the_trace() {
         deg(across)
     );
     assert!(walking > 0, "the robot did not walk");
-    // As in the swap tests: within a tenth of the largest walking step (the demo's speed
-    // and turns vary over the run).
+    // As in the swap tests: within a tenth of the largest walking step per period (the
+    // demo's speed and turns vary over the run), or of the ramp's own rule (3.6° per 10 ms,
+    // `RESUME_DEG_PER_S`), whichever is larger: with the default lift of 0.25 s the demo's
+    // walk moves a servo at most about as fast as the rule does.
+    let rule = (RESUME_DEG_PER_S * 1e-6 * PERIOD_US as f64 * 48496.0 / 360.0).ceil() as u16;
+    let bound = walking.max(rule);
     assert!(
-        first_step.max(ramp) <= walking + walking / 10,
-        "a target jumped {} counts at the restart (walking: at most {walking})",
+        first_step.max(ramp) <= bound + bound / 10,
+        "a target jumped {} counts at the restart (walking: at most {walking}, the rule {rule})",
         first_step.max(ramp)
     );
     assert!(resume < 1_000_000, "the bus resumed after {resume} us");

@@ -11,9 +11,12 @@
 //! did not answer gets its targets directly, as without the option.
 //!
 //! **The rule** ([`RESUME_DEG_PER_S`], 360°/s: 3.6° per 10 ms period): half the largest step
-//! the gait planner makes in one 10 ms period while walking (7.2°, issue 13; the planner's
-//! steps come from the stance feet's speed limit and the swing's lift), so a resumed servo
-//! never moves faster than it does while walking; 90° are made up in 0.25 s.
+//! the gait planner makes in one 10 ms period while walking at the thesis's lift of 0.15 s
+//! (7.2°, issue 13; the planner's steps come from the stance feet's speed limit and the
+//! swing's lift), so a resumed servo never moves faster than it does while walking; 90° are
+//! made up in 0.25 s. At the default lift of 0.25 s the walk's largest step per period is
+//! 3.5–6.5° (the demo, a remote client), about the rule's; 360°/s is also below the
+//! set-point limit (7 rad/s, 401°/s) and the motor's no-load speed (462°/s).
 
 use serde::{Deserialize, Serialize};
 

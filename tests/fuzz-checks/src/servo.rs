@@ -1,7 +1,10 @@
 //! Drives one servo with an arbitrary mix of bus bytes, whole frames (single, sync write,
 //! sync read, listing it or not), control steps and polls: no panic, the output stays finite
 //! and within the supply, the counters stay consistent, and a sync read that lists the servo
-//! is answered in its slot.
+//! is answered in its slot (when it reaches a receiver that holds no bytes of an earlier
+//! candidate: `fuzz/regressions/servo/sync-read-slot` is an input whose raw bytes and the
+//! first three bytes of a sync read make another valid sync read, which the servo rightly
+//! answers 11 bytes early).
 
 use servo_fw::protocol::{
     sync_response_offset_us, sync_slot_us, ProtocolVersion, Response, SyncRead, SyncWriter,
@@ -83,8 +86,13 @@ pub fn check(data: &[u8]) {
                 };
                 let frame = buf[..n].to_vec();
                 let before = servo.counters().sync_reads;
+                // Bytes the receiver still holds can make a frame of their own with the first
+                // bytes of this one (a valid frame the input crafted, CRC and all): that frame
+                // is answered, not this one. The slot is checked only from a clean start.
+                let c = servo.receiver_counters();
+                let clean = c.bytes == c.frame_bytes + c.dropped();
                 send(&mut servo, &mut t, &frame);
-                if servo.counters().sync_reads > before {
+                if clean && servo.counters().sync_reads > before {
                     let turn = r.slot_of(servo.id()).expect("listed");
                     let delay = match servo.register(Register::ResponseDelay) {
                         RegisterValue::ResponseDelay(d) => {

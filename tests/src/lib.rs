@@ -280,6 +280,77 @@ pub fn process<'a>(status: &'a serde_json::Value, name: &str) -> Option<&'a serd
         .find(|p| p["name"] == name)
 }
 
+/// The bus process's start on this test's clock, from a status: the time zero of its trace
+/// (within the few milliseconds the bus takes to open the trace).
+///
+/// # Panics
+/// If the status has no bus entry with an uptime.
+pub fn bus_start(status: &serde_json::Value) -> Instant {
+    let bus = process(status, "bus").expect("a bus entry in the status");
+    let uptime = bus["uptime_s"].as_f64().expect("the bus's uptime");
+    Instant::now() - Duration::from_secs_f64(uptime)
+}
+
+/// A scripted `hexapod remote` client of a [`System`] ([`System::start_remote`]); killed by
+/// PID when dropped before [`Remote::finish`].
+#[derive(Debug)]
+pub struct Remote {
+    child: Option<Child>,
+}
+
+impl System {
+    /// Starts `hexapod remote` against this instance's teleop port with `script` (the
+    /// `--script` format: `<seconds> <field>=<value>...` lines), plus `extra` arguments
+    /// (e.g. `--status-log <file>`). The script is written to `walk.script` in the private
+    /// directory.
+    ///
+    /// # Panics
+    /// If the script cannot be written or the client cannot be started.
+    pub fn start_remote(&self, script: &str, extra: &[&std::ffi::OsStr]) -> Remote {
+        let path = self.dir.path().join("walk.script");
+        std::fs::write(&path, script).expect("remote script");
+        let child = Command::new(&self.exe)
+            .arg("remote")
+            .arg(format!("127.0.0.1:{}", self.port))
+            .arg("--script")
+            .arg(&path)
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start the remote");
+        Remote { child: Some(child) }
+    }
+}
+
+impl Remote {
+    /// Waits for the script to end and checks that the client exited successfully; returns
+    /// what it printed (stdout, then stderr).
+    ///
+    /// # Panics
+    /// If it cannot be waited for, or exited with a failure.
+    pub fn finish(mut self) -> String {
+        let child = self.child.take().expect("not finished yet");
+        let out = child.wait_with_output().expect("remote");
+        let report = String::from_utf8_lossy(&out.stdout).to_string()
+            + &String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "remote: {report}");
+        report
+    }
+}
+
+impl Drop for Remote {
+    fn drop(&mut self) {
+        if let Some(child) = self.child.as_mut() {
+            if let Ok(None) = child.try_wait() {
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+        }
+    }
+}
+
 /// Sends signal `sig` (`"TERM"`, `"KILL"`, ...) to the process `pid` with kill(1); true when
 /// it was delivered. Tests signal only processes they started, by PID.
 pub fn signal(pid: u32, sig: &str) -> bool {

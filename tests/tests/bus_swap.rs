@@ -20,12 +20,11 @@
 //!
 //! Printed: the idle time and the TX-to-TX gap at each swap, and the frame slots missed.
 
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use hexapod_bus::rules::{frame_us, Rules};
 use hexapod_bus::trace::Dir;
-use hexapod_tests::{pid_alive, process, BusLog, System};
+use hexapod_tests::{BusLog, System};
 
 const EXE: &str = env!("CARGO_BIN_EXE_hexapod-under-test");
 
@@ -38,26 +37,12 @@ fn the_bus_is_swapped_three_times_while_a_client_walks() {
     let up = sys
         .wait_all_ready(Duration::from_secs(30))
         .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));
-    let bus = process(&up, "bus").unwrap();
-    let bus_start = Instant::now() - Duration::from_secs_f64(bus["uptime_s"].as_f64().unwrap());
+    let bus_start = hexapod_tests::bus_start(&up);
 
-    let script = sys.dir.path().join("walk.script");
-    std::fs::write(
-        &script,
+    let remote = sys.start_remote(
         "# seconds  fields\n1.0 height=0.07\n9.0 vx=0.04 yaw_rate=0.2\n",
-    )
-    .unwrap();
-    let remote = Command::new(EXE)
-        .arg("remote")
-        .arg(format!("127.0.0.1:{}", sys.port))
-        .arg("--script")
-        .arg(&script)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start the remote");
-    let mut remote_guard = KillOnDrop(Some(remote.id()));
+        &[],
+    );
 
     std::thread::sleep(Duration::from_secs(3));
     let us = |t: Instant| t.duration_since(bus_start).as_micros() as u64;
@@ -68,11 +53,7 @@ fn the_bus_is_swapped_three_times_while_a_client_walks() {
         std::thread::sleep(Duration::from_secs(2));
     }
 
-    let out = remote.wait_with_output().expect("remote");
-    remote_guard.0 = None;
-    let report =
-        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "remote: {report}");
+    remote.finish();
     let status = sys
         .wait_exit(Duration::from_secs(40))
         .unwrap_or_else(|| panic!("hexapod run did not stop:\n{}", sys.log_text()));
@@ -177,15 +158,4 @@ fn the_bus_is_swapped_three_times_while_a_client_walks() {
         "a hand-over made a joint target jump {across} counts (walking: at most {})",
         away.max(near)
     );
-}
-
-/// Kills the client by PID when dropped before it was waited for.
-struct KillOnDrop(Option<u32>);
-
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        if let Some(pid) = self.0.filter(|&p| pid_alive(p)) {
-            hexapod_tests::signal(pid, "KILL");
-        }
-    }
 }

@@ -19,10 +19,9 @@
 //! The figures (largest step, longest gap, repeated cycles per swap or restart) are printed
 //! for docs/RELIABILITY.md.
 
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use hexapod_tests::{pid_alive, process, BusLog, System};
+use hexapod_tests::{process, BusLog, System};
 
 const EXE: &str = env!("CARGO_BIN_EXE_hexapod-under-test");
 
@@ -114,8 +113,7 @@ fn a_killed_gait_resumes_where_the_feet_are() {
     let up = sys
         .wait_all_ready(Duration::from_secs(30))
         .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));
-    let bus = process(&up, "bus").unwrap();
-    let bus_start = Instant::now() - Duration::from_secs_f64(bus["uptime_s"].as_f64().unwrap());
+    let bus_start = hexapod_tests::bus_start(&up);
     std::thread::sleep(Duration::from_secs(4));
     let mut kills = Vec::new();
     // Kills 1-3: gait alone (it resumes from ik's last joint targets); kill 4: ik and gait
@@ -214,26 +212,12 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
     let up = sys
         .wait_all_ready(Duration::from_secs(30))
         .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));
-    let bus = process(&up, "bus").unwrap();
-    let bus_start = Instant::now() - Duration::from_secs_f64(bus["uptime_s"].as_f64().unwrap());
-    let script = sys.dir.path().join("walk.script");
-    std::fs::write(
-        &script,
-        "# seconds  fields\n1.0 height=0.07\n25.0 vx=0.04 yaw_rate=0.2\n",
-    )
-    .unwrap();
+    let bus_start = hexapod_tests::bus_start(&up);
     let remote_t0 = bus_start.elapsed().as_micros() as u64;
-    let remote = Command::new(EXE)
-        .arg("remote")
-        .arg(format!("127.0.0.1:{}", sys.port))
-        .arg("--script")
-        .arg(&script)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start the remote");
-    let mut guard = KillOnDrop(Some(remote.id()));
+    let remote = sys.start_remote(
+        "# seconds  fields\n1.0 height=0.07\n25.0 vx=0.04 yaw_rate=0.2\n",
+        &[],
+    );
 
     std::thread::sleep(Duration::from_secs(5));
     let us = |t: Instant| t.duration_since(bus_start).as_micros() as u64;
@@ -244,11 +228,7 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
         swaps.push((name, us(t0), us(t1)));
         std::thread::sleep(Duration::from_millis(1500));
     }
-    let out = remote.wait_with_output().expect("remote");
-    guard.0 = None;
-    let report =
-        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "remote: {report}");
+    remote.finish();
     sys.stop_cleanly(Duration::from_secs(40));
     let log_text = sys.log_text();
     assert_eq!(
@@ -334,16 +314,5 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
             n + 1,
             f.repeats
         );
-    }
-}
-
-/// Kills the client by PID when dropped before it was waited for.
-struct KillOnDrop(Option<u32>);
-
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        if let Some(pid) = self.0.filter(|&p| pid_alive(p)) {
-            hexapod_tests::signal(pid, "KILL");
-        }
     }
 }

@@ -15,10 +15,9 @@
 //!   one write to the next is no larger than while walking without a swap (the gait ramps
 //!   speed changes within its acceleration limit, so a swap must not show at the joints).
 
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use hexapod_tests::{pid_alive, process, BusLog, System};
+use hexapod_tests::{BusLog, System};
 
 const EXE: &str = env!("CARGO_BIN_EXE_hexapod-under-test");
 
@@ -33,31 +32,14 @@ fn teleop_is_swapped_three_times_while_a_client_drives() {
         .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));
     // The bus process's start on this test's clock: the trace's time zero (within the few
     // milliseconds the bus takes to open its trace).
-    let bus = process(&up, "bus").unwrap();
-    let bus_start = Instant::now() - Duration::from_secs_f64(bus["uptime_s"].as_f64().unwrap());
+    let bus_start = hexapod_tests::bus_start(&up);
 
     // The scripted client: stand up, then walk a curve for the rest of the run.
-    let script = sys.dir.path().join("walk.script");
-    std::fs::write(
-        &script,
-        "# seconds  fields\n1.0 height=0.07\n9.0 vx=0.04 yaw_rate=0.2\n",
-    )
-    .unwrap();
     let status_log = sys.dir.path().join("remote.status");
-    let remote = Command::new(EXE)
-        .arg("remote")
-        .arg(format!("127.0.0.1:{}", sys.port))
-        .arg("--script")
-        .arg(&script)
-        .arg("--status-log")
-        .arg(&status_log)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start the remote");
-    let remote_pid = remote.id();
-    let mut remote_guard = KillOnDrop(Some(remote_pid));
+    let remote = sys.start_remote(
+        "# seconds  fields\n1.0 height=0.07\n9.0 vx=0.04 yaw_rate=0.2\n",
+        &["--status-log".as_ref(), status_log.as_os_str()],
+    );
 
     // Let it walk, then swap three times, 2 s apart.
     std::thread::sleep(Duration::from_secs(3));
@@ -71,11 +53,7 @@ fn teleop_is_swapped_three_times_while_a_client_drives() {
     }
 
     // The client finishes its script (10 s in all).
-    let out = remote.wait_with_output().expect("remote");
-    remote_guard.0 = None;
-    let report =
-        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "remote: {report}");
+    let report = remote.finish();
     let status = sys
         .wait_exit(Duration::from_secs(40))
         .unwrap_or_else(|| panic!("hexapod run did not stop:\n{}", sys.log_text()));
@@ -193,16 +171,4 @@ fn teleop_is_swapped_three_times_while_a_client_drives() {
         near <= away + away / 10,
         "a swap made a joint target jump {near} counts in one cycle (walking: at most {away})"
     );
-}
-
-/// Kills the client by PID when dropped before it was waited for (a failed assertion must
-/// not leave it running).
-struct KillOnDrop(Option<u32>);
-
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        if let Some(pid) = self.0.filter(|&p| pid_alive(p)) {
-            hexapod_tests::signal(pid, "KILL");
-        }
-    }
 }

@@ -76,9 +76,8 @@ fn hung_and_killed_processes_are_restarted_while_the_bus_cycles_on() {
         .wait_all_ready(Duration::from_secs(30))
         .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));
     // The trace's time zero on this test's clock (within the few ms the bus takes to open it).
-    let bus = process(&up, "bus").unwrap();
     let bus_pid = pid_of(&up, "bus");
-    let bus_start = Instant::now() - Duration::from_secs_f64(bus["uptime_s"].as_f64().unwrap());
+    let bus_start = hexapod_tests::bus_start(&up);
     let trace_us = || bus_start.elapsed().as_micros() as u64;
     std::thread::sleep(Duration::from_secs(3));
 

@@ -601,6 +601,9 @@ struct Echo {
     bytes: [u8; MAX_FRAME_LEN],
     len: u8,
     got: u8,
+    /// A byte already differed: only an echo handed over by a bus from before the echo
+    /// resynchronisation (`SchedulerState`), which still counts it and retries its write when
+    /// it completes. This bus ends an echo at its first differing byte instead.
     mismatch: bool,
     deadline: u64,
     frame: Planned,

@@ -62,21 +62,13 @@ impl Outcome {
 
     fn report(&self, name: &str) {
         let c = &self.counters;
-        let f = &self.faults;
         println!(
-            "{name}: injected: corrupted {} B, dropped {} B, bursts {} ({} B), stuck {} B, \
-             downs {}, brown-outs {} | bus: frames {} tx, {} responses, crc errors {}, bad \
+            "{name}: injected: {} | bus: frames {} tx, {} responses, crc errors {}, bad \
              responses {}, collisions {}, retries {}, timeouts {}, offline {}, probes {}, \
              servo reinits {}, resets detected {} (suspects {}, position jumps {}), link downs \
              {}, reopens {}, missed cycles {}, longest cycle {} us, targets not sent by the bus \
              {}",
-            f.corrupted_bytes,
-            f.dropped_bytes,
-            f.bursts,
-            f.burst_bytes,
-            f.stuck_bytes,
-            f.servo_downs,
-            f.brownouts,
+            self.faults,
             c.frames_tx,
             c.responses,
             c.crc_errors,

@@ -44,6 +44,26 @@ pub struct FaultStats {
     pub brownouts: u64,
 }
 
+impl core::fmt::Display for FaultStats {
+    /// One line: `corrupted 3 B, dropped 0 B, bursts 1 (40 B), stuck 0 B, servo downs 0, ups
+    /// 0, brown-outs 0`.
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "corrupted {} B, dropped {} B, bursts {} ({} B), stuck {} B, servo downs {}, ups {}, \
+             brown-outs {}",
+            self.corrupted_bytes,
+            self.dropped_bytes,
+            self.bursts,
+            self.burst_bytes,
+            self.stuck_bytes,
+            self.servo_downs,
+            self.servo_ups,
+            self.brownouts
+        )
+    }
+}
+
 impl FaultStats {
     /// Bytes that reached nobody or reached everybody wrong.
     pub fn bytes_hit(&self) -> u64 {

@@ -356,17 +356,7 @@ impl Drop for Background {
 
 /// The fault counters as one line.
 pub fn format_faults(f: &crate::faults::FaultStats) -> String {
-    format!(
-        "servo-sim faults: corrupted {} B, dropped {} B, bursts {} ({} B), stuck {} B, servo downs {}, ups {}, brown-outs {}\n",
-        f.corrupted_bytes,
-        f.dropped_bytes,
-        f.bursts,
-        f.burst_bytes,
-        f.stuck_bytes,
-        f.servo_downs,
-        f.servo_ups,
-        f.brownouts
-    )
+    format!("servo-sim faults: {f}\n")
 }
 
 /// The per-servo counters as a text table (what SIGUSR1 and the exit print).

@@ -383,6 +383,21 @@ fn main() {
         speed_rad_s: 7.0,
         accel_rad_s2: 180.0,
     };
+    // The tuned family: feed-forward with K_A, the set-point limits at 7 rad/s and `accel`
+    // rad/s², K_I 20, K_D 0.02, and the case's K_P.
+    let tuned = |name: &'static str, kp: f32, accel: f32| Case {
+        name,
+        gains: PidGains {
+            kp,
+            ki: 20.0,
+            kd: 0.02,
+        },
+        ff: ffa,
+        limits: Limits {
+            accel_rad_s2: accel,
+            ..limited
+        },
+    };
     let cases = [
         Case {
             name: "thesis (K_P 4, K_I 1e-4, K_D 0.01)",
@@ -416,42 +431,11 @@ fn main() {
             ff: ffa,
             limits: limited,
         },
-        Case {
-            name: "limits 7 rad/s, 180 rad/s² + K_V, K_F, K_A 0.018, K_P 16, K_I 20, K_D 0.02",
-            gains: PidGains {
-                kp: 16.0,
-                ki: 20.0,
-                kd: 0.02,
-            },
-            ff: ffa,
-            limits: limited,
-        },
-        Case {
-            name: "**limits 7 rad/s, 150 rad/s² + K_V, K_F, K_A 0.018, K_P 16, K_I 20, K_D 0.02 (the built-in `[bus.gains]`)**",
-            gains: PidGains {
-                kp: 16.0,
-                ki: 20.0,
-                kd: 0.02,
-            },
-            ff: ffa,
-            limits: Limits {
-                accel_rad_s2: 150.0,
-                ..limited
-            },
-        },
-        Case {
-            name: "limits 7 rad/s, 220 rad/s² + K_V, K_F, K_A 0.018, K_P 16, K_I 20, K_D 0.02",
-            gains: PidGains {
-                kp: 16.0,
-                ki: 20.0,
-                kd: 0.02,
-            },
-            ff: ffa,
-            limits: Limits {
-                accel_rad_s2: 220.0,
-                ..limited
-            },
-        },
+        tuned("limits 7 rad/s, 180 rad/s² + K_V, K_F, K_A 0.018, K_P 16, K_I 20, K_D 0.02", 16.0, 180.0),
+        tuned("limits 7 rad/s, 150 rad/s² + K_V, K_F, K_A 0.018, K_P 16, K_I 20, K_D 0.02 (built in until the body, issue 21)", 16.0, 150.0),
+        tuned("limits 7 rad/s, 150 rad/s² + K_V, K_F, K_A 0.018, K_P 48, K_I 20, K_D 0.02", 48.0, 150.0),
+        tuned("**limits 7 rad/s, 150 rad/s² + K_V, K_F, K_A 0.018, K_P 64, K_I 20, K_D 0.02 (the built-in `[bus.gains]`)**", 64.0, 150.0),
+        tuned("limits 7 rad/s, 220 rad/s² + K_V, K_F, K_A 0.018, K_P 16, K_I 20, K_D 0.02", 16.0, 220.0),
     ];
     for (walk_name, traces) in &walks {
         let mut worst = Vec::new();

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use clap::Subcommand;
 
-use crate::{Config, ConfigError, Source};
+use crate::{Config, ConfigError, ProcessCheck, Source};
 
 /// Configuration subcommands.
 #[derive(Debug, Clone, Subcommand)]
@@ -32,7 +32,14 @@ pub enum ConfigCommand {
 /// # Errors
 /// When the chosen file cannot be read or is invalid.
 pub fn show(config: Option<&Path>) -> Result<(String, Source), ConfigError> {
-    let (cfg, source) = Config::resolve(config)?;
+    show_with(config, &[])
+}
+
+fn show_with(
+    config: Option<&Path>,
+    checks: &[ProcessCheck],
+) -> Result<(String, Source), ConfigError> {
+    let (cfg, source) = Config::resolve_checked(config, checks)?;
     Ok((cfg.to_toml_string(), source))
 }
 
@@ -41,23 +48,40 @@ pub fn show(config: Option<&Path>) -> Result<(String, Source), ConfigError> {
 /// # Errors
 /// When the file cannot be read or is invalid.
 pub fn check(file: &Path) -> Result<String, ConfigError> {
-    Config::load(file).map(|_| format!("ok: {}", file.display()))
+    check_with(file, &[])
+}
+
+/// `config check FILE` with the processes' own start-time checks ([`ProcessCheck`]), as
+/// `hexapod config check` runs it: what passes here, the processes accept at start.
+///
+/// # Errors
+/// When the file cannot be read, is invalid, or a process check refuses it.
+pub fn check_with(file: &Path, checks: &[ProcessCheck]) -> Result<String, ConfigError> {
+    Config::load_checked(file, checks).map(|_| format!("ok: {}", file.display()))
 }
 
 /// Runs a configuration subcommand; prints its result and returns the exit status.
 pub fn run(cmd: ConfigCommand) -> ExitCode {
+    run_with(cmd, &[])
+}
+
+/// [`run`] with the processes' own start-time checks ([`ProcessCheck`]) for `config check`
+/// and `config show`.
+pub fn run_with(cmd: ConfigCommand, checks: &[ProcessCheck]) -> ExitCode {
     let result = match cmd {
-        ConfigCommand::Show { config } => show(config.as_deref()).map(|(text, source)| {
-            eprintln!("# configuration from {source}");
-            let mut out = std::io::stdout().lock();
-            // A closed pipe (`| head`) is reported, not a panic.
-            if let Err(e) = out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
-                eprintln!("error: writing the configuration: {e}");
-                return ExitCode::FAILURE;
-            }
-            ExitCode::SUCCESS
-        }),
-        ConfigCommand::Check { file } => check(&file).map(|line| {
+        ConfigCommand::Show { config } => {
+            show_with(config.as_deref(), checks).map(|(text, source)| {
+                eprintln!("# configuration from {source}");
+                let mut out = std::io::stdout().lock();
+                // A closed pipe (`| head`) is reported, not a panic.
+                if let Err(e) = out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+                    eprintln!("error: writing the configuration: {e}");
+                    return ExitCode::FAILURE;
+                }
+                ExitCode::SUCCESS
+            })
+        }
+        ConfigCommand::Check { file } => check_with(&file, checks).map(|line| {
             println!("{line}");
             ExitCode::SUCCESS
         }),

@@ -63,6 +63,7 @@ mod load;
 mod robot;
 pub mod rt;
 mod safety;
+mod sim;
 mod teleop;
 mod validate;
 mod web;
@@ -85,8 +86,21 @@ pub use robot::{
 };
 pub use rt::{RtConfig, RtSettings};
 pub use safety::SafetyConfig;
+pub use sim::{GroundKind, SimBody, SimGround, SimImu, SimLegs, SimWorld};
 pub use teleop::TeleopConfig;
+pub use validate::bounds;
 pub use web::{FoxgloveConfig, WebConfig};
+
+/// A check that a process of the set makes of the configuration when it starts, beyond
+/// [`Config::validate`]: it builds what the process builds (the gait planner, the IK body,
+/// the bus's servo table) and returns an [`Issue`] for each refusal, naming the key.
+///
+/// rt-config cannot build those itself (the process crates depend on it, not the other way
+/// round), so the `hexapod` binary, which knows every process, passes their checks to
+/// [`Config::load_checked`] and [`Config::resolve_checked`]: `hexapod config check` and
+/// `hexapod run` then refuse what a process would refuse after the launch, with the same
+/// code the process runs at its start (one source of truth).
+pub type ProcessCheck = fn(&Config) -> Vec<Issue>;
 
 /// Environment variable naming the configuration file.
 pub const ENV_VAR: &str = "HEXAPOD_CONFIG";
@@ -110,6 +124,8 @@ pub struct Config {
     pub bus: BusConfig,
     /// Simulated servos.
     pub servo_sim: ServoSimConfig,
+    /// The simulated robot's body and ground (servo simulator and virtual-time runs only).
+    pub sim: SimWorld,
     /// Network input.
     pub teleop: TeleopConfig,
     /// Watchdogs.
@@ -180,16 +196,28 @@ impl Config {
     /// # Errors
     /// [`ConfigError::Io`] when it cannot be read, else as [`Config::from_toml_str`].
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
-        Self::load_with_context(path, "config file")
+        Self::load_checked(path, &[])
     }
 
-    fn load_with_context(path: &Path, context: &'static str) -> Result<Config, ConfigError> {
+    /// [`Config::load`], then the processes' own start-time `checks` ([`ProcessCheck`]).
+    ///
+    /// # Errors
+    /// As [`Config::load`]; [`ConfigError::Invalid`] also for what a check refuses.
+    pub fn load_checked(path: &Path, checks: &[ProcessCheck]) -> Result<Config, ConfigError> {
+        Self::load_with_context(path, "config file", checks)
+    }
+
+    fn load_with_context(
+        path: &Path,
+        context: &'static str,
+        checks: &[ProcessCheck],
+    ) -> Result<Config, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
             path: path.to_owned(),
             context,
             source,
         })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        load::from_text_checked(&text, &path.display().to_string(), checks)
     }
 
     /// Finds and loads the configuration in the documented search order: `explicit`
@@ -199,8 +227,19 @@ impl Config {
     /// When the chosen file cannot be read or is invalid. A set `$HEXAPOD_CONFIG` naming a
     /// missing file is an error, not a fall-through.
     pub fn resolve(explicit: Option<&Path>) -> Result<(Config, Source), ConfigError> {
+        Self::resolve_checked(explicit, &[])
+    }
+
+    /// [`Config::resolve`], then the processes' own start-time `checks` ([`ProcessCheck`]).
+    ///
+    /// # Errors
+    /// As [`Config::resolve`]; [`ConfigError::Invalid`] also for what a check refuses.
+    pub fn resolve_checked(
+        explicit: Option<&Path>,
+        checks: &[ProcessCheck],
+    ) -> Result<(Config, Source), ConfigError> {
         let cwd = std::env::current_dir().unwrap_or_else(|_| PathBuf::from("."));
-        Self::resolve_with(explicit, std::env::var_os(ENV_VAR), &cwd)
+        Self::resolve_in(explicit, std::env::var_os(ENV_VAR), &cwd, checks)
     }
 
     /// [`Config::resolve`] with the environment value and working directory given (for tests
@@ -213,27 +252,39 @@ impl Config {
         env: Option<OsString>,
         cwd: &Path,
     ) -> Result<(Config, Source), ConfigError> {
+        Self::resolve_in(explicit, env, cwd, &[])
+    }
+
+    fn resolve_in(
+        explicit: Option<&Path>,
+        env: Option<OsString>,
+        cwd: &Path,
+        checks: &[ProcessCheck],
+    ) -> Result<(Config, Source), ConfigError> {
         if let Some(p) = explicit {
             return Ok((
-                Self::load_with_context(p, "--config")?,
+                Self::load_with_context(p, "--config", checks)?,
                 Source::Explicit(p.to_owned()),
             ));
         }
         if let Some(p) = env.filter(|v| !v.is_empty()) {
             let p = PathBuf::from(p);
             return Ok((
-                Self::load_with_context(&p, "$HEXAPOD_CONFIG")?,
+                Self::load_with_context(&p, "$HEXAPOD_CONFIG", checks)?,
                 Source::Env(p),
             ));
         }
         let local = cwd.join(LOCAL_FILE);
         if local.is_file() {
             return Ok((
-                Self::load_with_context(&local, "working directory")?,
+                Self::load_with_context(&local, "working directory", checks)?,
                 Source::WorkingDir(local),
             ));
         }
-        Ok((Config::default(), Source::BuiltIn))
+        let cfg = Config::default();
+        let issues: Vec<Issue> = checks.iter().flat_map(|c| c(&cfg)).collect();
+        load::invalid(load::DEFAULTS_ORIGIN, issues)?;
+        Ok((cfg, Source::BuiltIn))
     }
 
     /// The configuration as a complete TOML document (parses back to an equal `Config`).
@@ -281,7 +332,7 @@ mod ser {
 
     use crate::{
         BusConfig, Config, FoxgloveConfig, GaitConfig, RestartPolicy, RobotConfig, RtConfig,
-        RtSettings, SafetyConfig, ServoSimConfig, TeleopConfig, WebConfig,
+        RtSettings, SafetyConfig, ServoSimConfig, SimWorld, TeleopConfig, WebConfig,
     };
 
     #[derive(Serialize)]
@@ -290,6 +341,7 @@ mod ser {
         gait: &'a GaitConfig,
         bus: &'a BusConfig,
         servo_sim: &'a ServoSimConfig,
+        sim: &'a SimWorld,
         teleop: &'a TeleopConfig,
         safety: &'a SafetyConfig,
         web: &'a WebConfig,
@@ -342,6 +394,7 @@ mod ser {
                 gait: &c.gait,
                 bus: &c.bus,
                 servo_sim: &c.servo_sim,
+                sim: &c.sim,
                 teleop: &c.teleop,
                 safety: &c.safety,
                 web: &c.web,

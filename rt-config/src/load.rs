@@ -234,12 +234,56 @@ fn locate(t: &DeTable<'_>, path: &[Seg]) -> Option<Range<usize>> {
 }
 
 fn syntax_error(text: &str, origin: &str, e: &toml::de::Error) -> ConfigError {
+    let message = e.message().trim_end().to_owned();
+    // The parser says only "duplicate key" and where: name the key (with its table).
+    let key = e
+        .span()
+        .filter(|_| message.starts_with("duplicate key"))
+        .and_then(|s| key_at(text, s));
+    let message = match &key {
+        Some(k) => format!("duplicate key `{k}`: it is stated twice"),
+        None => message,
+    };
     ConfigError::Parse {
         origin: origin.to_owned(),
-        key: None,
+        key,
         location: e.span().map(|s| Location::of_offset(text, s.start)),
-        message: e.message().trim_end().to_owned(),
+        message,
     }
+}
+
+/// The key written at `span` of `text`, prefixed with the table header it is under
+/// (`[teleop]` then `port` is `teleop.port`; an array of tables' index is not counted).
+fn key_at(text: &str, span: Range<usize>) -> Option<String> {
+    let name = text.get(span.clone())?.trim();
+    let name = name.trim_matches(|c| c == '"' || c == '\'' || c == '[' || c == ']');
+    if name.is_empty() {
+        return None;
+    }
+    let before = text.get(..span.start)?;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    // A duplicated table header names itself.
+    if text[line_start..].trim_start().starts_with('[') {
+        return Some(name.to_owned());
+    }
+    let table = before[..line_start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('['))
+        .map(|l| {
+            l.trim_start_matches('[')
+                .split(']')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_owned()
+        })
+        .filter(|t| !t.is_empty());
+    Some(match table {
+        Some(t) => format!("{t}.{name}"),
+        None => name.to_owned(),
+    })
 }
 
 /// Arrays of a fixed length in the schema that the user states with more entries: serde
@@ -281,6 +325,16 @@ fn too_long_arrays(user: &DeTable<'_>, text: &str, origin: &str) -> Result<(), C
 
 /// Parses, merges, deserializes and validates `text`.
 pub(crate) fn from_text(text: &str, origin: &str) -> Result<Config, ConfigError> {
+    from_text_checked(text, origin, &[])
+}
+
+/// [`from_text`], then, when the configuration is valid, the processes' own start-time
+/// checks (`checks`); their issues get locations as the validation's do.
+pub(crate) fn from_text_checked(
+    text: &str,
+    origin: &str,
+    checks: &[crate::ProcessCheck],
+) -> Result<Config, ConfigError> {
     let user = DeTable::parse(text).map_err(|e| syntax_error(text, origin, &e))?;
     let user = user.into_inner();
     too_long_arrays(&user, text, origin)?;
@@ -324,6 +378,12 @@ pub(crate) fn from_text(text: &str, origin: &str) -> Result<Config, ConfigError>
     })?;
 
     let mut issues = config.issues();
+    if issues.is_empty() {
+        // A process refuses only what passed the validation; its check may assume that.
+        for check in checks {
+            issues.extend(check(&config));
+        }
+    }
     if issues.is_empty() {
         return Ok(config);
     }

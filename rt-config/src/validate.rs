@@ -21,6 +21,62 @@ const MAX_POSE_ANGLE_DEG: f64 = 45.0;
 /// Processes that are not launch entries but may have `[rt.process.<name>]`.
 const NON_LAUNCHED: [&str; 1] = ["supervisor"];
 
+/// Upper bounds of the safety-relevant durations, ms, each with the reason the error gives.
+/// `rt-config/src/defaults.toml` says the same beside each key.
+pub mod bounds {
+    /// `safety.teleop_watchdog_ms`: a robot whose operator went quiet walks on blind until
+    /// the watchdog fires; at most one second (0.1 m at the built-in top speed, a tenth of a
+    /// step cycle's stride more at most before the ramp).
+    pub const TELEOP_WATCHDOG_MS: u32 = 1000;
+    /// Why [`TELEOP_WATCHDOG_MS`].
+    pub const TELEOP_WATCHDOG_WHY: &str =
+        "a robot whose operator is gone must start to stop within 1 s (it walks blind until then)";
+    /// `safety.joint_hold_ms`: targets this old are held and reported; a stalled motion chain
+    /// must show within half a second (the supervisor's heartbeat timeout acts after that).
+    pub const JOINT_HOLD_MS: u32 = 500;
+    /// Why [`JOINT_HOLD_MS`].
+    pub const JOINT_HOLD_WHY: &str =
+        "a motion chain that stopped must be reported within 0.5 s, before the supervisor acts";
+    /// `safety.motors_off_ms`: with nothing commanding them the servos hold their last target
+    /// against whatever is in the way; after at most 10 s they are switched off.
+    pub const MOTORS_OFF_MS: u32 = 10_000;
+    /// Why [`MOTORS_OFF_MS`].
+    pub const MOTORS_OFF_WHY: &str =
+        "servos must not hold a pose with no controller behind it for more than 10 s (stall current heats them)";
+    /// `launch.heartbeat_timeout_ms`, lower bound: three heartbeat periods (100 ms each) are
+    /// missed before a process counts as stale; the timeout must come after that.
+    pub const HEARTBEAT_TIMEOUT_MIN_MS: u32 = 400;
+    /// `launch.heartbeat_timeout_ms`, upper bound: a hung process is replaced within 5 s.
+    pub const HEARTBEAT_TIMEOUT_MS: u32 = 5000;
+    /// Why [`HEARTBEAT_TIMEOUT_MS`].
+    pub const HEARTBEAT_TIMEOUT_WHY: &str =
+        "a hung process (a bus holding stale targets, a silent teleop) must be replaced within 5 s";
+    /// `launch.stop_timeout_ms`: six processes are stopped one after the other, each given
+    /// this long; 6 × 3 s stays below the unit's `TimeoutStopSec=20`, after which systemd
+    /// kills everything at once, out of order.
+    pub const STOP_TIMEOUT_MS: u32 = 3000;
+    /// Why [`STOP_TIMEOUT_MS`].
+    pub const STOP_TIMEOUT_WHY: &str =
+        "six processes stopped in turn must finish within systemd's TimeoutStopSec=20 (deploy/hexapod.service)";
+    /// `launch.processes[].ready_timeout_ms`: a launch that hangs is given up within 30 s.
+    pub const READY_TIMEOUT_MS: u32 = 30_000;
+    /// Why [`READY_TIMEOUT_MS`].
+    pub const READY_TIMEOUT_WHY: &str =
+        "a process that never reports ready must fail the launch within 30 s";
+    /// `teleop.hello_timeout_ms`: a connection that says nothing holds the control slot.
+    pub const HELLO_TIMEOUT_MS: u32 = 10_000;
+    /// Why [`HELLO_TIMEOUT_MS`].
+    pub const HELLO_TIMEOUT_WHY: &str =
+        "a client that says nothing must not hold the teleop server for more than 10 s";
+    /// `web.header_timeout_ms`: a half-sent request holds a connection slot this long.
+    pub const HEADER_TIMEOUT_MS: u32 = 30_000;
+    /// `web.ws_idle_timeout_ms`: a page that answers no ping holds a slot this long.
+    pub const WS_IDLE_TIMEOUT_MS: u32 = 600_000;
+    /// `web.max_connections`: file descriptors; below the unit's `LimitNOFILE=4096` with room
+    /// for the Foxglove clients, iceoryx2 and the recording.
+    pub const MAX_CONNECTIONS: u32 = 2048;
+}
+
 struct Checker {
     issues: Vec<Issue>,
 }
@@ -73,6 +129,13 @@ impl Checker {
     fn nonzero(&mut self, key: &str, v: u32) {
         if v == 0 {
             self.fail(key, "must be greater than 0");
+        }
+    }
+
+    /// `v` ms at most `max` ms; `why` is the reason the bound exists.
+    fn at_most_ms(&mut self, key: &str, v: u32, max: u32, why: &str) {
+        if v > max {
+            self.fail(key, format!("{v} ms is above the limit of {max} ms: {why}"));
         }
     }
 
@@ -150,6 +213,22 @@ impl Checker {
     }
 }
 
+/// Two listen addresses that cannot both bind one port: equal, or one of them the wildcard
+/// of the same family (`0.0.0.0` takes the port on every IPv4 address; `::` on Linux on IPv6
+/// and, dual-stack by default, on IPv4 too).
+fn addresses_overlap(a: std::net::IpAddr, b: std::net::IpAddr) -> bool {
+    use std::net::IpAddr;
+    a == b
+        || match (a, b) {
+            (IpAddr::V4(_), IpAddr::V4(_)) | (IpAddr::V6(_), IpAddr::V6(_)) => {
+                a.is_unspecified() || b.is_unspecified()
+            }
+            (IpAddr::V6(v6), IpAddr::V4(_)) | (IpAddr::V4(_), IpAddr::V6(v6)) => {
+                v6.is_unspecified()
+            }
+        }
+}
+
 /// |p3 p5| for a foot `radius` out and `height` below S0, foot link straight down.
 fn reach(c: &Config, radius: f64, height: f64) -> f64 {
     let d = &c.robot.leg;
@@ -167,6 +246,7 @@ impl Config {
         self.check_safety(&mut ck);
         self.check_web(&mut ck);
         self.check_rt_launch(&mut ck);
+        self.sim.check(&mut |key, reason| ck.fail(key, reason));
         ck.issues
     }
 
@@ -531,6 +611,12 @@ impl Config {
         ck.nonzero("teleop.max_lines_per_s", t.max_lines_per_s);
         ck.nonzero("teleop.status_period_ms", t.status_period_ms);
         ck.nonzero("teleop.hello_timeout_ms", t.hello_timeout_ms);
+        ck.at_most_ms(
+            "teleop.hello_timeout_ms",
+            t.hello_timeout_ms,
+            bounds::HELLO_TIMEOUT_MS,
+            bounds::HELLO_TIMEOUT_WHY,
+        );
     }
 
     fn check_web(&self, ck: &mut Checker) {
@@ -564,7 +650,66 @@ impl Config {
                 format!("{} is outside 1..=200 Hz", w.state_rate_hz),
             );
         }
+        if !(100..=bounds::HEADER_TIMEOUT_MS).contains(&w.header_timeout_ms) {
+            ck.fail(
+                "web.header_timeout_ms",
+                format!(
+                    "{} ms is outside 100..={} ms (a half-sent request holds a connection this long)",
+                    w.header_timeout_ms,
+                    bounds::HEADER_TIMEOUT_MS
+                ),
+            );
+        }
+        if !(1000..=bounds::WS_IDLE_TIMEOUT_MS).contains(&w.ws_idle_timeout_ms) {
+            ck.fail(
+                "web.ws_idle_timeout_ms",
+                format!(
+                    "{} ms is outside 1000..={} ms (a page is pinged at a third of it)",
+                    w.ws_idle_timeout_ms,
+                    bounds::WS_IDLE_TIMEOUT_MS
+                ),
+            );
+        }
+        if !(1..=bounds::MAX_CONNECTIONS).contains(&w.max_connections) {
+            ck.fail(
+                "web.max_connections",
+                format!(
+                    "{} is outside 1..={} (each is a file descriptor; deploy/hexapod.service sets LimitNOFILE=4096)",
+                    w.max_connections,
+                    bounds::MAX_CONNECTIONS
+                ),
+            );
+        } else if !(1..=w.max_connections).contains(&w.max_connections_per_peer) {
+            ck.fail(
+                "web.max_connections_per_peer",
+                format!(
+                    "{} is outside 1..={} (web.max_connections)",
+                    w.max_connections_per_peer, w.max_connections
+                ),
+            );
+        }
         let f = &self.foxglove;
+        if f.enabled && !(1..=bounds::MAX_CONNECTIONS).contains(&f.max_clients) {
+            ck.fail(
+                "foxglove.max_clients",
+                format!(
+                    "{} is outside 1..={}",
+                    f.max_clients,
+                    bounds::MAX_CONNECTIONS
+                ),
+            );
+        }
+        if f.enabled && !(100..=bounds::HEADER_TIMEOUT_MS).contains(&f.handshake_timeout_ms) {
+            ck.fail(
+                "foxglove.handshake_timeout_ms",
+                format!(
+                    "{} ms is outside 100..={} ms",
+                    f.handshake_timeout_ms,
+                    bounds::HEADER_TIMEOUT_MS
+                ),
+            );
+        }
+        self.check_ports(ck);
         if f.enabled && !f.listen.is_loopback() && !f.allow_remote {
             ck.fail(
                 "foxglove.listen",
@@ -577,10 +722,58 @@ impl Config {
         }
     }
 
+    /// The TCP servers of the set must not ask for the same port on overlapping addresses
+    /// (port 0 picks a free one and never clashes): the second would fail at start with
+    /// "Address already in use".
+    fn check_ports(&self, ck: &mut Checker) {
+        let mut servers = vec![
+            ("teleop.port", self.teleop.listen, self.teleop.port),
+            ("web.port", self.web.listen, self.web.port),
+        ];
+        if self.foxglove.enabled {
+            servers.push(("foxglove.port", self.foxglove.listen, self.foxglove.port));
+        }
+        for (i, &(key, ip, port)) in servers.iter().enumerate() {
+            if port == 0 {
+                continue;
+            }
+            if let Some(&(other, other_ip, _)) = servers[..i]
+                .iter()
+                .find(|&&(_, oip, oport)| oport == port && addresses_overlap(ip, oip))
+            {
+                ck.fail(
+                    key,
+                    format!(
+                        "port {port} on {ip} is also {other} (on {other_ip}): two servers cannot \
+                         listen on one port"
+                    ),
+                );
+            }
+        }
+    }
+
     fn check_safety(&self, ck: &mut Checker) {
         let s = &self.safety;
         ck.nonzero("safety.teleop_watchdog_ms", s.teleop_watchdog_ms);
         ck.nonzero("safety.joint_hold_ms", s.joint_hold_ms);
+        ck.at_most_ms(
+            "safety.teleop_watchdog_ms",
+            s.teleop_watchdog_ms,
+            bounds::TELEOP_WATCHDOG_MS,
+            bounds::TELEOP_WATCHDOG_WHY,
+        );
+        ck.at_most_ms(
+            "safety.joint_hold_ms",
+            s.joint_hold_ms,
+            bounds::JOINT_HOLD_MS,
+            bounds::JOINT_HOLD_WHY,
+        );
+        ck.at_most_ms(
+            "safety.motors_off_ms",
+            s.motors_off_ms,
+            bounds::MOTORS_OFF_MS,
+            bounds::MOTORS_OFF_WHY,
+        );
         let period_ms = self.gait.period_s * 1000.0;
         if period_ms.is_finite() && f64::from(s.joint_hold_ms) <= period_ms {
             ck.fail(
@@ -614,7 +807,29 @@ impl Config {
     fn check_rt_launch(&self, ck: &mut Checker) {
         let l = &self.launch;
         ck.nonzero("launch.stop_timeout_ms", l.stop_timeout_ms);
-        ck.nonzero("launch.heartbeat_timeout_ms", l.heartbeat_timeout_ms);
+        ck.at_most_ms(
+            "launch.stop_timeout_ms",
+            l.stop_timeout_ms,
+            bounds::STOP_TIMEOUT_MS,
+            bounds::STOP_TIMEOUT_WHY,
+        );
+        if l.heartbeat_timeout_ms < bounds::HEARTBEAT_TIMEOUT_MIN_MS {
+            ck.fail(
+                "launch.heartbeat_timeout_ms",
+                format!(
+                    "{} ms is below {} ms: a process is stale after three missed heartbeats \
+                     (300 ms) and the timeout must come after that",
+                    l.heartbeat_timeout_ms,
+                    bounds::HEARTBEAT_TIMEOUT_MIN_MS
+                ),
+            );
+        }
+        ck.at_most_ms(
+            "launch.heartbeat_timeout_ms",
+            l.heartbeat_timeout_ms,
+            bounds::HEARTBEAT_TIMEOUT_MS,
+            bounds::HEARTBEAT_TIMEOUT_WHY,
+        );
         let mut names: BTreeMap<&str, usize> = BTreeMap::new();
         for (i, p) in l.processes.iter().enumerate() {
             let key = format!("launch.processes[{i}]");
@@ -639,8 +854,18 @@ impl Config {
                     "must not be empty (leave it unset for the own executable)",
                 );
             }
-            ck.rt(&format!("{key}.rt"), &p.rt);
+            // An entry's settings copied from `[rt.process.<name>]` are checked (and reported,
+            // with their line) there, once.
+            if self.rt.process.get(&p.name) != Some(&p.rt) {
+                ck.rt(&format!("{key}.rt"), &p.rt);
+            }
             ck.nonzero(&format!("{key}.ready_timeout_ms"), p.ready_timeout_ms);
+            ck.at_most_ms(
+                &format!("{key}.ready_timeout_ms"),
+                p.ready_timeout_ms,
+                bounds::READY_TIMEOUT_MS,
+                bounds::READY_TIMEOUT_WHY,
+            );
             let r = &p.restart;
             if r.backoff_max_ms < r.backoff_initial_ms {
                 ck.fail(

@@ -19,6 +19,17 @@ pub struct WebConfig {
     pub token: Option<String>,
     /// State updates a second sent to each page, Hz.
     pub state_rate_hz: u32,
+    /// A request's headers must arrive within this, or the connection is closed (also the
+    /// longest idle time of a keep-alive connection between two requests), ms.
+    pub header_timeout_ms: u32,
+    /// Most connections open at once (pages, their WebSockets, half-sent requests); more are
+    /// closed at once.
+    pub max_connections: u32,
+    /// Most connections open at once from one peer address.
+    pub max_connections_per_peer: u32,
+    /// A page's WebSocket from which nothing (not even the answer to a ping, sent every third
+    /// of this) arrived for this long is closed, ms.
+    pub ws_idle_timeout_ms: u32,
 }
 
 impl WebConfig {
@@ -42,4 +53,9 @@ pub struct FoxgloveConfig {
     pub port: u16,
     /// Allow a non-loopback `listen` (anyone who reaches the port sees the telemetry).
     pub allow_remote: bool,
+    /// Most Foxglove connections open at once (the web process's own front, before the SDK's
+    /// server, which has no limit of its own).
+    pub max_clients: u32,
+    /// A Foxglove client must finish its WebSocket handshake within this, ms.
+    pub handshake_timeout_ms: u32,
 }

@@ -40,3 +40,26 @@ fn the_bus_has_the_uart_and_cpu_3_to_itself() {
         .max();
     assert!(highest.is_some_and(|p| p <= 90), "{highest:?}");
 }
+
+/// Issue 25, defect 1: what a robot on a network needs, the web process's connection limits
+/// below the unit's `LimitNOFILE`.
+#[test]
+fn the_robot_bounds_its_connections_below_the_units_open_file_limit() {
+    let c = robot();
+    let unit = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/hexapod.service"),
+    )
+    .unwrap();
+    let nofile: u32 = unit
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("LimitNOFILE="))
+        .expect("deploy/hexapod.service sets LimitNOFILE")
+        .trim()
+        .parse()
+        .unwrap();
+    assert!(nofile >= 4096, "{nofile}");
+    assert!(c.web.header_timeout_ms <= 10_000);
+    assert!(c.web.max_connections_per_peer < c.web.max_connections);
+    // Room for iceoryx2, the port, the trace and a recording (a few hundred descriptors).
+    assert!(c.web.max_connections + c.foxglove.max_clients + 512 <= nofile);
+}

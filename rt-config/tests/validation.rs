@@ -162,7 +162,7 @@ fn built_in_servo_gains_are_the_tuned_ones() {
     assert_eq!(
         all,
         [
-            ("kp", Some(16.0)),
+            ("kp", Some(64.0)),
             ("ki", Some(20.0)),
             ("kd", Some(0.02)),
             ("kv", Some(0.73)),
@@ -509,4 +509,161 @@ fn servo_sim_faults_are_checked_by_key() {
     .unwrap();
     assert_eq!(c.servo_sim.faults.brownout[0].at_s, 3.0);
     assert!(!Config::default().servo_sim.faults.any());
+}
+
+/// Parses `text`, expects an error naming `key` whose message holds `reason`.
+fn expect_reason(text: &str, key: &str, reason: &str) {
+    let e = expect_key(text, key);
+    let msg = e.to_string();
+    assert!(msg.contains(reason), "{key}: expected {reason:?} in {msg}");
+}
+
+// Issue 25, defect 3: every safety-relevant duration has an upper bound, with its reason.
+
+#[test]
+fn the_teleop_watchdog_has_an_upper_bound() {
+    expect_reason(
+        "[safety]\nteleop_watchdog_ms = 4294967295\n",
+        "safety.teleop_watchdog_ms",
+        "must start to stop within 1 s",
+    );
+    expect_key(
+        "[safety]\nteleop_watchdog_ms = 1001\n",
+        "safety.teleop_watchdog_ms",
+    );
+    assert!(Config::from_toml_str("[safety]\nteleop_watchdog_ms = 1000\n", "t").is_ok());
+}
+
+#[test]
+fn the_joint_hold_has_an_upper_bound() {
+    expect_reason(
+        "[safety]\njoint_hold_ms = 501\nmotors_off_ms = 3000\n",
+        "safety.joint_hold_ms",
+        "before the supervisor acts",
+    );
+    assert!(Config::from_toml_str("[safety]\njoint_hold_ms = 500\n", "t").is_ok());
+}
+
+#[test]
+fn motors_off_has_an_upper_bound() {
+    expect_reason(
+        "[safety]\nmotors_off_ms = 4294967295\n",
+        "safety.motors_off_ms",
+        "no controller behind it",
+    );
+    assert!(Config::from_toml_str("[safety]\nmotors_off_ms = 10000\n", "t").is_ok());
+}
+
+#[test]
+fn the_heartbeat_timeout_is_bounded_both_ways() {
+    expect_reason(
+        "[launch]\nheartbeat_timeout_ms = 4294967295\n",
+        "launch.heartbeat_timeout_ms",
+        "replaced within 5 s",
+    );
+    expect_reason(
+        "[launch]\nheartbeat_timeout_ms = 250\n",
+        "launch.heartbeat_timeout_ms",
+        "three missed heartbeats",
+    );
+    assert!(Config::from_toml_str("[launch]\nheartbeat_timeout_ms = 5000\n", "t").is_ok());
+    assert!(Config::from_toml_str("[launch]\nheartbeat_timeout_ms = 400\n", "t").is_ok());
+}
+
+#[test]
+fn the_stop_and_ready_timeouts_have_upper_bounds() {
+    expect_reason(
+        "[launch]\nstop_timeout_ms = 3001\n",
+        "launch.stop_timeout_ms",
+        "TimeoutStopSec=20",
+    );
+    expect_mod(
+        |c| c.launch.processes[3].ready_timeout_ms = 30_001,
+        "launch.processes[3].ready_timeout_ms",
+    );
+}
+
+#[test]
+fn the_hello_timeout_has_an_upper_bound() {
+    expect_reason(
+        "[teleop]\nhello_timeout_ms = 60000\n",
+        "teleop.hello_timeout_ms",
+        "must not hold the teleop server",
+    );
+}
+
+// Issue 25, defect 1: the connection limits are configuration, validated.
+
+#[test]
+fn web_connection_limits_are_checked() {
+    expect_key("[web]\nheader_timeout_ms = 0\n", "web.header_timeout_ms");
+    expect_key(
+        "[web]\nheader_timeout_ms = 600000\n",
+        "web.header_timeout_ms",
+    );
+    expect_key("[web]\nmax_connections = 0\n", "web.max_connections");
+    expect_key("[web]\nmax_connections = 100000\n", "web.max_connections");
+    expect_key(
+        "[web]\nmax_connections = 8\nmax_connections_per_peer = 9\n",
+        "web.max_connections_per_peer",
+    );
+    expect_key("[web]\nws_idle_timeout_ms = 10\n", "web.ws_idle_timeout_ms");
+    expect_key("[foxglove]\nmax_clients = 0\n", "foxglove.max_clients");
+    expect_key(
+        "[foxglove]\nhandshake_timeout_ms = 0\n",
+        "foxglove.handshake_timeout_ms",
+    );
+}
+
+// Issue 25, defect 2: servers of the set that would ask for one port.
+
+#[test]
+fn port_clashes_between_the_servers_are_errors() {
+    expect_reason(
+        "[web]\nport = 7878\n",
+        "web.port",
+        "port 7878 on 127.0.0.1 is also teleop.port",
+    );
+    expect_reason(
+        "[foxglove]\nport = 8080\n",
+        "foxglove.port",
+        "is also web.port",
+    );
+    // The wildcard takes the port on every address of its family.
+    expect_key(
+        "[web]\nlisten = \"0.0.0.0\"\ntoken = \"a-long-token\"\nport = 8765\n",
+        "foxglove.port",
+    );
+    // Different addresses, port 0, or a disabled Foxglove server: no clash.
+    assert!(Config::from_toml_str("[web]\nlisten = \"127.0.0.2\"\nport = 7878\n", "t").is_ok());
+    assert!(Config::from_toml_str(
+        "[web]\nport = 0\n[teleop]\nport = 0\n[foxglove]\nport = 0\n",
+        "t"
+    )
+    .is_ok());
+    assert!(Config::from_toml_str("[foxglove]\nenabled = false\nport = 8080\n", "t").is_ok());
+}
+
+// Issue 25, defect 8.
+
+#[test]
+fn a_duplicate_key_is_named() {
+    let e = Config::from_toml_str("[teleop]\nport = 9000\nport = 9001\n", "dup.toml")
+        .expect_err("a duplicate key is an error");
+    let msg = e.to_string();
+    assert!(msg.contains("teleop.port"), "{msg}");
+    assert!(msg.starts_with("dup.toml:3:"), "{msg}");
+    assert_eq!(e.keys(), vec!["teleop.port"]);
+    let e = Config::from_toml_str("port = 1\nport = 2\n", "dup.toml").unwrap_err();
+    assert!(e.to_string().contains("duplicate key `port`"), "{e}");
+}
+
+#[test]
+fn an_out_of_range_priority_is_reported_once_with_its_line() {
+    let e = expect_key(
+        "[rt.process.bus]\npriority = 100\n",
+        "rt.process.bus.priority",
+    );
+    assert_eq!(e.keys(), vec!["rt.process.bus.priority"], "{e}");
+    assert!(e.to_string().contains("test.toml:2:"), "{e}");
 }

@@ -111,10 +111,10 @@ pub use codes::{
     UnknownCode, UnknownGait,
 };
 pub use messages::{
-    clamp, gait_flags, gait_leg, gait_role, BusStats, FootTargets, GaitLegState, GaitState,
-    Heartbeat, JointTargets, LogLine, Message, Motion, Pose2, Sequencer, ServoFeedback, Stamp,
-    TeleopCommand, Twist2, INPUTS_PER_STATS, JOINTS_PER_LEG, LEGS, LOG_TARGET_BYTES,
-    LOG_TEXT_BYTES, NOT_AVAILABLE_US, NO_COUNTS, SERVOS,
+    clamp, gait_flags, gait_leg, gait_role, imu_source, BusStats, FootTargets, GaitLegState,
+    GaitState, Heartbeat, Imu, JointTargets, LogLine, Message, Motion, Pose2, Sequencer,
+    ServoFeedback, SimTruth, Stamp, TeleopCommand, Twist2, INPUTS_PER_STATS, JOINTS_PER_LEG, LEGS,
+    LOG_TARGET_BYTES, LOG_TEXT_BYTES, NOT_AVAILABLE_US, NO_COUNTS, SERVOS,
 };
 pub use names::{
     event_service_name, service_name, suffix, Instance, InstanceNameError, ServiceNameBuf, Topic,

@@ -777,6 +777,99 @@ impl Heartbeat {
     }
 }
 
+/// The simulated robot's ground truth, servo-sim -> observers (the web view, recordings,
+/// tests). **Simulation only**: no controller process (gait, ik, bus, teleop) reads it, since a
+/// controller that needed it would not work on the robot (a test checks their sources). World
+/// frame: z up, origin where the body started, gravity along −z.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("SimTruth.v1")]
+pub struct SimTruth {
+    /// Sequence number and clock stamps; `publish_time_ns` is the simulator's clock when the
+    /// step was taken. `[ns]`
+    pub stamp: Stamp,
+    /// Simulated time since the simulation started. `[ns]`
+    pub sim_time_ns: u64,
+    /// Position of the body frame S0 in the world. `[m]`
+    pub position: [f64; 3],
+    /// Orientation of S0 in the world, a unit quaternion `[w, x, y, z]`. `[-]`
+    pub orientation: [f64; 4],
+    /// Velocity of the S0 origin in the world. `[m/s]`
+    pub linear_velocity: [f64; 3],
+    /// Angular velocity of the body in the world. `[rad/s]`
+    pub angular_velocity: [f64; 3],
+    /// Contact force of the ground on each foot, in the world, per leg 1..6. `[N]`
+    pub foot_force: [[f64; 3]; LEGS],
+    /// Each foot point (the bottom of its contact sphere) in the world. `[m]`
+    pub foot_position: [[f64; 3]; LEGS],
+    /// Horizontal speed of each foot's contact point while it touches (0 in the air). `[m/s]`
+    pub foot_slip: [f64; LEGS],
+    /// Torque each servo's motor applies to its joint, `[leg][joint]`, positive along the
+    /// joint angle Θ. `[N·m]`
+    pub joint_torque: [[f32; JOINTS_PER_LEG]; LEGS],
+    /// Bit `i`: foot of leg `i + 1` touches the ground. `[bits]`
+    pub foot_contact: u8,
+    /// 1 when the body itself (its box) touches the ground, else 0. `[-]`
+    pub body_contact: u8,
+    /// 0 while the simulation is sound; otherwise a divergence code (the motion stopped
+    /// there): 1 a non-finite number, 2 a speed beyond any the robot can reach, 3 a joint
+    /// beyond its end stops. `[code]`
+    pub divergence: u8,
+    /// Always zero. `[-]`
+    pub reserved: [u8; 5],
+}
+
+impl Default for SimTruth {
+    fn default() -> Self {
+        Self {
+            stamp: Stamp::default(),
+            sim_time_ns: 0,
+            position: [0.0; 3],
+            orientation: [1.0, 0.0, 0.0, 0.0],
+            linear_velocity: [0.0; 3],
+            angular_velocity: [0.0; 3],
+            foot_force: [[0.0; 3]; LEGS],
+            foot_position: [[0.0; 3]; LEGS],
+            foot_slip: [0.0; LEGS],
+            joint_torque: [[0.0; JOINTS_PER_LEG]; LEGS],
+            foot_contact: 0,
+            body_contact: 0,
+            divergence: 0,
+            reserved: [0; 5],
+        }
+    }
+}
+
+/// Where an [`Imu`] sample comes from.
+pub mod imu_source {
+    /// The simulated IMU of servo-sim.
+    pub const SIMULATED: u8 = 0;
+    /// An InvenSense MPU-6050 (or MPU-6500 family) on I2C.
+    pub const MPU6050: u8 = 1;
+}
+
+/// One inertial measurement in the body frame S0 (x forward, y left, z up), from the simulated
+/// IMU or a real IMU driver alike.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("Imu.v1")]
+pub struct Imu {
+    /// Sequence number and clock stamps; `publish_time_ns` on CLOCK_MONOTONIC. `[ns]`
+    pub stamp: Stamp,
+    /// When the measurement was taken, on the producer's clock (simulated time for the
+    /// simulator, CLOCK_MONOTONIC for a driver). `[ns]`
+    pub sample_time_ns: u64,
+    /// Specific force (acceleration minus gravity): `[0, 0, +9.81]` at rest on level ground.
+    /// `[m/s²]`
+    pub accel: [f64; 3],
+    /// Angular velocity. `[rad/s]`
+    pub gyro: [f64; 3],
+    /// Producer, one of [`imu_source`]. `[code]`
+    pub source: u8,
+    /// Always zero. `[-]`
+    pub reserved: [u8; 7],
+}
+
 /// Bytes of text a [`LogLine`] carries; longer lines are cut at a character boundary.
 pub const LOG_TEXT_BYTES: usize = 192;
 /// Bytes of the `tracing` target (module path) a [`LogLine`] carries.
@@ -903,6 +996,8 @@ impl_message! {
     Heartbeat => Heartbeat, "Heartbeat.v1";
     LogLine => Log, "LogLine.v1";
     GaitState => GaitState, "GaitState.v1";
+    SimTruth => SimTruth, "SimTruth.v1";
+    Imu => Imu, "Imu.v1";
 }
 
 // Layout: the sizes are part of the wire contract between processes. A change here must bump
@@ -939,6 +1034,8 @@ assert_layout! {
     LogLine: size 256, align 8, last text;
     GaitLegState: size 160, align 8, last reserved;
     GaitState: size 1328, align 8, last reserved;
+    SimTruth: size 600, align 8, last reserved;
+    Imu: size 88, align 8, last reserved;
 }
 
 #[cfg(test)]

@@ -36,6 +36,10 @@ pub mod suffix {
     pub const LOG: &str = "log";
     /// Suffix of the [`GaitState`](crate::GaitState) service.
     pub const GAIT_STATE: &str = "gait/state";
+    /// Suffix of the [`SimTruth`](crate::SimTruth) service (simulation only).
+    pub const SIM_TRUTH: &str = "sim/truth";
+    /// Suffix of the [`Imu`](crate::Imu) service.
+    pub const IMU: &str = "imu";
 }
 
 /// One publish-subscribe topic of the process graph; each has one message type.
@@ -57,11 +61,15 @@ pub enum Topic {
     Log,
     /// [`GaitState`](crate::GaitState), gait -> the gait process taking over (swap).
     GaitState,
+    /// [`SimTruth`](crate::SimTruth), servo-sim -> observers only (simulation ground truth).
+    SimTruth,
+    /// [`Imu`](crate::Imu), servo-sim or an IMU driver -> anyone.
+    Imu,
 }
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 8] = [
+    pub const ALL: [Topic; 10] = [
         Topic::TeleopCommand,
         Topic::FootTargets,
         Topic::JointTargets,
@@ -70,6 +78,8 @@ impl Topic {
         Topic::Heartbeat,
         Topic::Log,
         Topic::GaitState,
+        Topic::SimTruth,
+        Topic::Imu,
     ];
 
     /// The service name suffix, one of [`suffix`].
@@ -83,6 +93,8 @@ impl Topic {
             Topic::Heartbeat => suffix::HEARTBEAT,
             Topic::Log => suffix::LOG,
             Topic::GaitState => suffix::GAIT_STATE,
+            Topic::SimTruth => suffix::SIM_TRUTH,
+            Topic::Imu => suffix::IMU,
         }
     }
 }

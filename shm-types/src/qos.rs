@@ -62,6 +62,12 @@ impl Topic {
             // The driving gait process and its swap candidate; the candidate drains every
             // millisecond while it stands by, the driver every step.
             Topic::GaitState => CONTROL,
+            // Observers (the web view, tests) drain the truth and the IMU a few times a second
+            // or every sample; a full queue drops the oldest.
+            Topic::SimTruth | Topic::Imu => PubSubQos {
+                subscriber_max_buffer_size: 64,
+                ..CONTROL
+            },
             // Every cycle's statistics must reach a reader that drains a few times a second.
             Topic::BusStats => PubSubQos {
                 subscriber_max_buffer_size: 256,

@@ -84,8 +84,23 @@ impl System {
     /// # Panics
     /// As [`System::start`].
     pub fn start_with(exe: &str, tag: &str, extra_config: &str, extra: &[&str]) -> System {
+        let ports = (free_port(), free_port(), free_port());
+        System::start_with_ports(exe, tag, ports, extra_config, extra)
+    }
+
+    /// As [`System::start_with`], with the teleop, web and Foxglove ports given (e.g. one
+    /// that the test holds, to see the set fail on it).
+    ///
+    /// # Panics
+    /// As [`System::start`].
+    pub fn start_with_ports(
+        exe: &str,
+        tag: &str,
+        (port, web_port, foxglove_port): (u16, u16, u16),
+        extra_config: &str,
+        extra: &[&str],
+    ) -> System {
         let dir = tempfile::tempdir().expect("temporary directory");
-        let (port, web_port, foxglove_port) = (free_port(), free_port(), free_port());
         let config = dir.path().join("hexapod.toml");
         // The thesis protocol: the sync read's response slots (about 140 µs each) do not
         // survive a pseudo-terminal on a busy 2-core machine (its transfers are SCHED_OTHER
@@ -384,6 +399,51 @@ pub struct Sample {
     pub counts: u16,
 }
 
+/// The planner's period (the default `gait.period_s`), µs: the unit in which target speeds
+/// are compared.
+pub const PLANNER_PERIOD_US: u64 = 10_000;
+
+/// The span over which a target's change is measured, µs: ten planner periods.
+///
+/// A bound on the change of a target per bus cycle is a timing assertion in disguise (issue
+/// 25, defect 7): a longer cycle moves a walking target further, and on a loaded machine gait
+/// publishes late and then twice in quick succession, so one cycle can carry two planner
+/// steps and the next none (the per-cycle figure doubles). Over ten periods such bunching
+/// shifts one step, a tenth, at most, within the tests' 10 % margin over walking; a jump of
+/// the kind the tests look for (9–25° at once, against about 2° per period averaged while
+/// walking) still adds 40 % or more to the rate.
+pub const RATE_SPAN_US: u64 = 10 * PLANNER_PERIOD_US;
+
+/// One servo's target speed over time: for each write, the change to the first write at
+/// least [`RATE_SPAN_US`] later, per planner period (times the period over the time between
+/// them), with the later write's time. `writes` are one servo's target writes in time order.
+pub fn target_rates(writes: &[&Sample]) -> Vec<(u64, u16)> {
+    let mut out = Vec::with_capacity(writes.len());
+    let mut j = 0;
+    for (i, a) in writes.iter().enumerate() {
+        j = j.max(i + 1);
+        while j < writes.len() && writes[j].t_us < a.t_us + RATE_SPAN_US {
+            j += 1;
+        }
+        let Some(b) = writes.get(j) else { break };
+        let d = u64::from(b.counts.abs_diff(a.counts));
+        let dt = (b.t_us - a.t_us).max(1);
+        let rate = (d * PLANNER_PERIOD_US).div_ceil(dt);
+        out.push((b.t_us, u16::try_from(rate).unwrap_or(u16::MAX)));
+    }
+    out
+}
+
+/// The largest of [`target_rates`] whose span ends in `[from, to)` µs.
+pub fn target_rate_per_period(writes: &[&Sample], from: u64, to: u64) -> u16 {
+    target_rates(writes)
+        .into_iter()
+        .filter(|&(t, _)| t >= from && t < to)
+        .map(|(_, r)| r)
+        .max()
+        .unwrap_or(0)
+}
+
 /// A bus trace decoded for assertions.
 #[derive(Debug, Clone)]
 pub struct BusLog {
@@ -486,6 +546,18 @@ impl BusLog {
         self.targets.iter().filter(move |s| s.servo == servo)
     }
 
+    /// The largest change of any servo's target per planner period over spans ending in
+    /// `[from, to)` µs ([`target_rate_per_period`]).
+    pub fn target_rate_within(&self, from: u64, to: u64) -> u16 {
+        (1..=30u8)
+            .map(|servo| {
+                let w: Vec<&Sample> = self.targets_of(servo).collect();
+                target_rate_per_period(&w, from, to)
+            })
+            .max()
+            .unwrap_or(0)
+    }
+
     /// The longest time between two consecutive host frames, µs: how long the bus stopped.
     pub fn longest_tx_gap_us(&self) -> u64 {
         let tx: Vec<u64> = self
@@ -544,4 +616,56 @@ pub fn instance_services(instance: &str) -> Vec<String> {
         found.push(format!("(cannot list services: {e:?})"));
     }
     found
+}
+
+#[cfg(test)]
+mod rate_tests {
+    use super::*;
+
+    fn writes(points: &[(u64, u16)]) -> Vec<Sample> {
+        points
+            .iter()
+            .map(|&(t_us, counts)| Sample {
+                t_us,
+                servo: 1,
+                counts,
+            })
+            .collect()
+    }
+
+    /// Issue 25, defect 7: a walking target moves 500 counts per 10 ms planner period; the bus
+    /// cycles every 11 ms (a loaded machine), so now and then a cycle carries two planner
+    /// steps. Per cycle, even scaled by the cycle's length as the tests did, that is 910
+    /// counts per period, almost twice the walk (the false alarm of `gait_ik_swap`); over
+    /// ten periods it is the walking speed within a tenth.
+    #[test]
+    fn bunched_planner_steps_are_no_jump_but_a_jump_is() {
+        let pts: Vec<(u64, u16)> = (0..40u64)
+            .map(|k| {
+                let t = k * 11_000;
+                (t, 10_000 + u16::try_from(t / 10_000 * 500).unwrap())
+            })
+            .collect();
+        let w = writes(&pts);
+        let refs: Vec<&Sample> = w.iter().collect();
+        let per_cycle = refs
+            .windows(2)
+            .map(|p| {
+                let d = u64::from(p[1].counts.abs_diff(p[0].counts));
+                (d * PLANNER_PERIOD_US).div_ceil((p[1].t_us - p[0].t_us).max(PLANNER_PERIOD_US))
+            })
+            .max()
+            .unwrap();
+        assert_eq!(per_cycle, 910, "two planner steps in one 11 ms cycle");
+        let rate = target_rate_per_period(&refs, 0, u64::MAX);
+        assert!(rate <= 550, "{rate}: per period the walk is 500 counts");
+        // A jump of 1200 counts (9°) at once shows well above the walk.
+        let mut jumped = w.clone();
+        for s in jumped.iter_mut().skip(20) {
+            s.counts += 1200;
+        }
+        let refs: Vec<&Sample> = jumped.iter().collect();
+        let rate = target_rate_per_period(&refs, 0, u64::MAX);
+        assert!(rate > 550 + 55, "{rate}: a 1200-count jump must show");
+    }
 }

@@ -112,16 +112,23 @@ fn a_killed_bus_is_restarted_and_appends_to_the_trace() {
         if k > 0 {
             across = across.max(w[k].counts.abs_diff(w[k - 1].counts));
         }
-        for p in w.windows(2) {
-            // Per 10 ms planner period: a write that came late carries more than one period's
-            // motion (the ramp's rule is a speed; a slow first cycle of the new process lets
-            // it move further), and is counted per period (a faster one is never scaled up).
-            let dt = (p[1].t_us - p[0].t_us).max(PERIOD_US);
-            let d = u64::from(p[1].counts.abs_diff(p[0].counts)) * PERIOD_US / dt;
-            let d = u16::try_from(d).unwrap_or(u16::MAX);
-            if p[0].t_us >= r.t_us && p[1].t_us < r.t_us + 1_000_000 {
+        // Per 10 ms planner period over spans of ten periods (hexapod_tests::target_rates):
+        // the ramp's rule is a speed, and a change per write would depend on the cycle's
+        // length (issue 25, defect 7). The spans of the ramp start at the restart.
+        let after: Vec<_> = w[k..].to_vec();
+        for (t, d) in hexapod_tests::target_rates(&after) {
+            if t < r.t_us + 1_000_000 {
                 ramp = ramp.max(d);
-            } else if p[0].t_us > 2_000_000 && (p[1].t_us < r.t_us || p[0].t_us > r.t_us) {
+            }
+        }
+        let before_restart: Vec<_> = w[..k].to_vec();
+        for (t, d) in hexapod_tests::target_rates(&before_restart)
+            .into_iter()
+            .chain(hexapod_tests::target_rates(&after))
+        {
+            if t > 2_000_000 + hexapod_tests::RATE_SPAN_US
+                && !(r.t_us..r.t_us + 1_000_000).contains(&t)
+            {
                 walking = walking.max(d);
             }
         }

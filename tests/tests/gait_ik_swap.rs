@@ -10,7 +10,7 @@
 //!   walks a curve over TCP; `hexapod swap gait` and `hexapod swap ik` three times each.
 //!   Asserted per swap: make before break (new PID, old one gone, one entry), the trace
 //!   passes `trace check`, every servo got a target every cycle; around each swap no target
-//!   step per planner period larger than while walking (+10 %), and at most one bus cycle
+//!   step per planner period (over ten periods) larger than while walking (+10 %), and at most one bus cycle
 //!   that repeats the previous cycle's targets of all 30 servos. The longest TX gap around
 //!   each swap is printed beside the longest one away from the swaps (the bus never waits
 //!   for gait or ik: its gaps are the loaded machine's, up to 30 ms while simply walking
@@ -24,9 +24,6 @@ use std::time::{Duration, Instant};
 use hexapod_tests::{process, BusLog, System};
 
 const EXE: &str = env!("CARGO_BIN_EXE_hexapod-under-test");
-
-/// The planner's period (the default `gait.period_s`), µs.
-const GAIT_PERIOD_US: u64 = 10_000;
 
 /// Time after a swap or kill (and before a swap) in which the bus is watched, µs.
 const WINDOW_US: u64 = 1_000_000;
@@ -53,9 +50,10 @@ fn cycles(log: &BusLog) -> Vec<(u64, [u16; 30])> {
     out
 }
 
-/// Figures of the bus in `[from, to)` µs: largest target step of a servo between two
-/// consecutive cycles per planner period (counts), longest gap between two host frames (µs), and the longest
-/// run of cycles whose 30 targets repeat the previous cycle's.
+/// Figures of the bus in `[from, to)` µs: the largest change of a servo's target per planner
+/// period, over spans of ten periods (`BusLog::target_rate_within`: a bound per bus cycle
+/// would be a timing assertion, issue 25 defect 7), the longest gap between two host frames
+/// (µs), and the longest run of cycles whose 30 targets repeat the previous cycle's.
 #[derive(Debug, Clone, Copy, Default)]
 struct Figures {
     step: u16,
@@ -64,20 +62,15 @@ struct Figures {
 }
 
 fn figures(log: &BusLog, cyc: &[(u64, [u16; 30])], from: u64, to: u64) -> Figures {
-    let mut f = Figures::default();
+    let mut f = Figures {
+        step: log.target_rate_within(from, to),
+        ..Figures::default()
+    };
     let mut run = 0;
     for w in cyc.windows(2) {
         // Cycles before every servo had a target are not compared.
         if w[1].0 < from || w[1].0 >= to || w[0].1.contains(&0) {
             continue;
-        }
-        // A cycle that came late spans more than one planner step: its change is counted
-        // per planner period (a slower cycle is never scaled up).
-        let dt = (w[1].0 - w[0].0).max(GAIT_PERIOD_US);
-        for k in 0..30 {
-            let d = u64::from(w[1].1[k].abs_diff(w[0].1[k]));
-            let per_period = (d * GAIT_PERIOD_US).div_ceil(dt);
-            f.step = f.step.max(u16::try_from(per_period).unwrap_or(u16::MAX));
         }
         if w[1].1 == w[0].1 {
             run += 1;
@@ -197,7 +190,7 @@ fn a_killed_gait_resumes_where_the_feet_are() {
         );
         assert!(
             f.step <= walking.step + walking.step / 10,
-            "kill {}: a target jumped {} counts ({:.1} deg) in one cycle (walking: {})",
+            "kill {}: a target moved {} counts ({:.1} deg) per planner period (walking: {})",
             n + 1,
             f.step,
             deg(f.step),
@@ -294,7 +287,7 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
         );
         assert!(
             f.step <= away_step + away_step / 10,
-            "swap {} ({name}): a target jumped {} counts in one cycle (walking: {away_step})",
+            "swap {} ({name}): a target moved {} counts per planner period (walking: {away_step})",
             n + 1,
             f.step,
         );

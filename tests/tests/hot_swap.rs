@@ -141,17 +141,18 @@ fn teleop_is_swapped_three_times_while_a_client_drives() {
             .iter()
             .any(|&(a, b)| t + SWAP_WINDOW_US >= a && t <= b + SWAP_WINDOW_US)
     };
+    // Per planner period over spans of ten periods (hexapod_tests::target_rates): a bound
+    // per bus cycle would be a timing assertion (issue 25, defect 7).
     let (mut near, mut away) = (0u16, 0u16);
     let mut compared = 0;
     for servo in 1..=30u8 {
         let writes: Vec<_> = log.targets_of(servo).collect();
-        for w in writes.windows(2) {
+        for (t, d) in hexapod_tests::target_rates(&writes) {
             // Only while walking (after the client's first second), after the stand-up.
-            if w[0].t_us < 4_000_000 {
+            if t < 4_000_000 + hexapod_tests::RATE_SPAN_US {
                 continue;
             }
-            let d = w[1].counts.abs_diff(w[0].counts);
-            if near_swap(w[1].t_us) {
+            if near_swap(t) {
                 near = near.max(d);
                 compared += 1;
             } else {
@@ -160,7 +161,9 @@ fn teleop_is_swapped_three_times_while_a_client_drives() {
         }
     }
     eprintln!(
-        "largest target change between two writes: {near} counts near the swaps, {away} elsewhere"
+        "largest target change per planner period (over {} ms): {near} counts near the swaps, \
+         {away} elsewhere",
+        hexapod_tests::RATE_SPAN_US / 1000
     );
     assert!(
         compared > 1000,
@@ -169,6 +172,6 @@ fn teleop_is_swapped_three_times_while_a_client_drives() {
     assert!(away > 0, "the robot did not walk");
     assert!(
         near <= away + away / 10,
-        "a swap made a joint target jump {near} counts in one cycle (walking: at most {away})"
+        "a swap made a joint target move {near} counts per planner period (walking: at most {away})"
     );
 }

@@ -167,6 +167,26 @@ fn foxglove_live_and_mcap_recording_carry_the_same_channels() {
     while samples.k < STEPS {
         samples.step(&mut telemetry);
     }
+    // One sample of the simulator's truth and IMU (what servo-sim publishes): `/sim/truth`,
+    // `/imu`, the true body on `/tf` and its contact forces on `/scene`.
+    let sim_stamp = shm_types::Stamp {
+        seq: 1,
+        input_time_ns: 0,
+        publish_time_ns: MONO0 + STEPS * 10_000_000,
+    };
+    let truth = shm_types::SimTruth {
+        stamp: sim_stamp,
+        position: [0.0, 0.0, 0.07],
+        foot_contact: 0x3f,
+        foot_force: [[0.0, 0.0, 4.6]; 6],
+        ..shm_types::SimTruth::default()
+    };
+    telemetry.on_truth(&truth, &samples.view.measured(), &[[0.0, 0.0]]);
+    telemetry.on_imu(&shm_types::Imu {
+        stamp: sim_stamp,
+        accel: [0.0, 0.0, 9.81],
+        ..shm_types::Imu::default()
+    });
     telemetry.log(
         MONO0,
         foxglove::messages::log::Level::Info,
@@ -213,9 +233,12 @@ fn foxglove_live_and_mcap_recording_carry_the_same_channels() {
         }
     }
     let count = |t: &str| by_topic[t].len() as u64;
+    // The truth's one sample adds one message to `/tf` and one to `/scene`.
+    assert_eq!(count("/tf"), STEPS + 1);
+    assert_eq!(count("/sim/truth"), 1);
+    assert_eq!(count("/imu"), 1);
     for t in [
         "/joint_targets",
-        "/tf",
         "/servo_feedback",
         "/foot_targets",
         "/bus_stats",
@@ -225,7 +248,7 @@ fn foxglove_live_and_mcap_recording_carry_the_same_channels() {
     assert_eq!(count("/teleop_command"), STEPS / 2);
     // Decimated channels: one message per period of their rate, over 2 s.
     assert_eq!(count("/tf_measured"), 2 * MEASURED_TF_HZ);
-    assert_eq!(count("/scene"), 2 * SCENE_HZ);
+    assert_eq!(count("/scene"), 2 * SCENE_HZ + 1);
     assert_eq!(
         count("/robot_description"),
         1,

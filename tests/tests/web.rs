@@ -2,18 +2,21 @@
 //! --record FILE` with the web process in the set, one run for all of these, in order:
 //!
 //! 1. Foxglove: a WebSocket client on `[foxglove] port` sees the channels advertised,
-//!    subscribes to `/joint_targets` and receives the joint targets of the walk.
+//!    subscribes to `/joint_targets` and receives the joint targets of the walk, and to
+//!    `/sim/truth` and receives servo-sim's ground truth (simulated time increasing, six feet,
+//!    the robot's weight on them once it stands).
 //! 2. The page in headless Chromium (Debian's `chromium`, driven over the DevTools protocol,
 //!    `hexapod_tests::cdp`): it loads with no console error or exception, the 3D canvas is not
 //!    blank, the legs move between two screenshots while the demo walks, and a joystick drag
-//!    (mouse events on the joystick) changes the speed `hexapod status --json` reports. The
+//!    (mouse events on the joystick) changes the speed `hexapod status --json` reports; with
+//!    servo-sim's truth the robot is drawn at its true pose, with contact-force arrows. The
 //!    screenshot is written to `$HEXAPOD_SCREENSHOT` when that is set (how docs/web-view.png
 //!    is made). Without Chromium the browser part is skipped with a note, except under CI
 //!    (`$CI` set), where it fails.
 //! 3. The MCAP file, read back after `hexapod stop` with the `mcap` crate: every channel with
 //!    its schema, message counts at the rates of the process graph (joint targets at gait's
-//!    rate, one `/tf` per joint target, bus statistics per bus cycle), strictly increasing
-//!    log times per channel, the URDF attached.
+//!    rate, one `/tf` per joint target and per truth sample, bus statistics per bus cycle),
+//!    strictly increasing log times per channel, the URDF attached.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -48,6 +51,54 @@ fn foxglove_receives_joint_targets(sys: &System) {
         })
         .collect();
     assert!(seqs.windows(2).all(|w| w[0] < w[1]), "{seqs:?}");
+
+    // servo-sim's ground truth, live.
+    let channel = client
+        .wait_channel("/sim/truth", Duration::from_secs(5))
+        .unwrap();
+    client.subscribe(8, &channel).unwrap();
+    // The robot powers up lying and stands up first: the feet carry its weight only once it is
+    // up, and while it walks the weight on them swings with the body's vertical acceleration.
+    // So the check is the mean over a second of samples from 3 s of simulated time on.
+    let mut truths: Vec<serde_json::Value> = Vec::new();
+    let end = Instant::now() + Duration::from_secs(40);
+    let after = |v: &serde_json::Value| v["sim_time_ns"].as_u64().unwrap() >= 3_000_000_000;
+    while truths.iter().filter(|v| after(v)).count() < 100 && Instant::now() < end {
+        let got = client
+            .receive(8, 20, Duration::from_secs(10), || {})
+            .unwrap();
+        truths.extend(
+            got.iter()
+                .map(|d| serde_json::from_slice(&d.payload).unwrap()),
+        );
+    }
+    assert!(
+        truths.len() >= 20,
+        "only {} truth samples received",
+        truths.len()
+    );
+    let sim_times: Vec<u64> = truths
+        .iter()
+        .map(|v| v["sim_time_ns"].as_u64().unwrap())
+        .collect();
+    assert!(sim_times.windows(2).all(|w| w[0] < w[1]), "{sim_times:?}");
+    let last = &truths[truths.len() - 1];
+    assert_eq!(last["feet"].as_array().unwrap().len(), 6, "{last}");
+    let up: Vec<f64> = truths
+        .iter()
+        .filter(|v| after(v))
+        .map(|v| v["weight_n"].as_f64().unwrap())
+        .collect();
+    assert!(
+        up.len() >= 50,
+        "only {} truth samples after 3 s of simulated time",
+        up.len()
+    );
+    let weight = up.iter().sum::<f64>() / up.len() as f64;
+    assert!(
+        (20.0..36.0).contains(&weight),
+        "{weight:.1} N on average on the feet of a robot of 27.7 N: {last}"
+    );
 }
 
 fn browser_checks(sys: &System) {
@@ -113,6 +164,13 @@ fn browser_checks(sys: &System) {
     let clip = [clip[0], clip[1], clip[2], clip[3]];
     b.wait_for("Math.hypot(...window.hexapod.state.velocity) > 0.005 || Math.abs(window.hexapod.state.velocity[2]) > 0.05", Duration::from_secs(15))
         .unwrap();
+    // servo-sim's truth reaches the page: the robot at its true pose, contact forces drawn.
+    b.wait_for(
+        "window.hexapod.state.truth !== null && window.hexapod.state.truth.forces.length >= 3 \
+         && window.hexapod.truthPath.length >= 1",
+        Duration::from_secs(10),
+    )
+    .unwrap_or_else(|e| panic!("no truth on the page: {e}"));
     let feet = |b: &mut Browser| -> Vec<f64> {
         let v = b
             .eval("JSON.stringify(window.hexapod.state.cmd.map(l => l[l.length - 1]))")
@@ -254,7 +312,16 @@ fn recording_checks(path: &std::path::Path, bus_hz: f64) {
         recorded >= 0.5 * published,
         "recorded {recorded} of {published} joint targets"
     );
-    assert_eq!(times["/tf"].len(), times["/joint_targets"].len());
+    // One /tf per joint target (the commanded robot) and one per truth sample (the true body).
+    assert_eq!(
+        times["/tf"].len(),
+        times["/joint_targets"].len() + times["/sim/truth"].len()
+    );
+    let truth_hz = (times["/sim/truth"].len() - 1) as f64 / span_s("/sim/truth");
+    assert!(
+        (30.0..=150.0).contains(&truth_hz),
+        "/sim/truth at {truth_hz:.1} Hz (servo-sim publishes 100 Hz of simulated time)"
+    );
     // Every bus cycle's statistics are queued for the observer (a deep buffer).
     let bus = (times["/bus_stats"].len() - 1) as f64 / span_s("/bus_stats");
     assert!(

@@ -101,17 +101,32 @@ write(
     lambda t: {"vx": 0.04, "gait": "tripod" if t < 0.5 else "ripple"},
 )
 
-write(
-    "body-pose.log",
-    ["Standing, sweeping the body pose: height, roll, pitch and yaw within their limits."],
-    1_500_000,
-    1_500_000,
-    lambda t: {
-        "height": 0.07 + 0.015 * math.sin(2 * math.pi * t / 0.75),
+# The robot lies on its belly at power-up and stands up when the motors come on (the body of
+# `[sim] physics`), which takes about half a second: the sweep starts at 0.8 s, standing.
+SWEEP_FROM_S = 0.8
+
+
+def body_pose(t):
+    if t < SWEEP_FROM_S:
+        return {}
+    t -= SWEEP_FROM_S
+    return {
+        "height": 0.07 + 0.01 * math.sin(2 * math.pi * t / 1.5),
         "roll": 0.15 * math.sin(2 * math.pi * t / 1.0),
         "pitch": 0.15 * math.sin(2 * math.pi * t / 1.0 + math.pi / 2),
         "yaw": 0.2 * math.sin(2 * math.pi * t / 1.5),
-    },
+    }
+
+
+write(
+    "body-pose.log",
+    [
+        "Standing up (power-up lying on the belly), then from 0.8 s sweeping the body pose:",
+        "height, roll, pitch and yaw within their limits.",
+    ],
+    2_300_000,
+    2_300_000,
+    body_pose,
 )
 
 write(

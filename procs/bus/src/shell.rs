@@ -105,6 +105,29 @@ struct HandedOver {
     line: SerialLine,
 }
 
+/// The bus process's start-time check as a [`rt_config::ProcessCheck`]: builds the
+/// [`Scheduler`] that [`run`] builds at its start (the servo table of `[robot]`, the timing
+/// of `[bus]` and `[safety]`) and turns a refusal into an issue (issue 25: `hexapod config
+/// check` refuses what the bus would refuse).
+pub fn check_config(cfg: &rt_config::Config) -> Vec<rt_config::Issue> {
+    let schedule = ScheduleConfig::from_config(&cfg.bus, &cfg.safety);
+    let joints: Vec<_> = cfg.robot.joints_in_bus_order().collect();
+    match Scheduler::new(schedule, &joints) {
+        Ok(_) => Vec::new(),
+        Err(e) => {
+            let key = match e {
+                crate::schedule::ScheduleError::ZeroBaud => "bus.baud",
+                _ => "robot.legs",
+            };
+            vec![rt_config::Issue {
+                key: key.to_owned(),
+                reason: format!("the bus refuses its servo table: {e}"),
+                location: None,
+            }]
+        }
+    }
+}
+
 /// Runs the bus process until SIGINT/SIGTERM or `--duration`, then stops cleanly.
 ///
 /// Started by the supervisor for a swap (`HEXAPOD_SWAP_FROM`, [`crate::swap`]), it does not

@@ -150,7 +150,7 @@ mod quintic;
 mod table;
 
 pub use command::{CommandError, MotionCommand};
-pub use config::default_feet;
+pub use config::{check_config, default_feet};
 pub use motion::{wrap_angle, BodyTwist, Displacement, Pose2};
 pub use node::{foot_targets, GaitNode, GaitNodeCounters};
 pub use params::{GaitParams, ParamError};

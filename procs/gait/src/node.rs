@@ -384,4 +384,54 @@ mod tests {
         assert!(out.velocity.vx.abs() < 1e-9, "{:?}", out.velocity);
         assert!(n.counters().watchdog_steps > 50);
     }
+
+    /// Issue 25, defect 5: what the README may say of the watchdog. A client walks at
+    /// 0.05 m/s (a changed command every 20 ms) and then stops sending; the planner steps
+    /// every 10 ms in virtual time. Measured from the last command: the first step that
+    /// slows (the watchdog acting, at the first period after 250 ms) and the first that
+    /// stands (after the ramp at the acceleration limit).
+    #[test]
+    fn the_watchdog_acts_at_the_first_period_after_250_ms_then_ramps_to_a_stand() {
+        let cfg = rt_config::Config::default();
+        let a_m = cfg.gait.accel_max_mps2;
+        for offset in [0, 3, 7, 9] {
+            let mut n = GaitNode::new(&cfg).unwrap();
+            n.on_tick(0);
+            // The same command every 20 ms for 2 s (the first one, a change, sets the planner's
+            // phase), the last one `offset` ms into a period.
+            let last_cmd = 1_980 * MS + offset * MS;
+            let (mut slowing, mut standing) = (None, None);
+            let mut v_before = 0.0;
+            let mut t = 0;
+            while t < 4_000 * MS && standing.is_none() {
+                if (t <= 1_980 * MS && t % (20 * MS) == 0) || t == last_cmd {
+                    n.on_command(t, &cmd(t, 0.05));
+                }
+                if t >= n.next_tick_ns() {
+                    let v = n.on_tick(t).velocity.vx;
+                    if t > last_cmd {
+                        if slowing.is_none() && v < v_before - 1e-9 {
+                            slowing = Some(t - last_cmd);
+                        }
+                        if standing.is_none() && v.abs() < 1e-9 {
+                            standing = Some(t - last_cmd);
+                        }
+                    }
+                    v_before = v;
+                }
+                t += MS;
+            }
+            let (slowing, standing) = (slowing.unwrap() / MS, standing.unwrap() / MS);
+            eprintln!(
+                "last command at a period's offset {offset} ms: slowing {slowing} ms, \
+                 standing {standing} ms after it (ramp {} ms; 0.05 m/s / a_m = {:.0} ms)",
+                standing - slowing,
+                0.05 / a_m * 1e3
+            );
+            assert!((251..=260).contains(&slowing), "{slowing} ms");
+            // The ramp: v/a_m plus one period of rounding.
+            let ramp_ms = (0.05 / a_m * 1e3).ceil() as u64 + 10;
+            assert!(standing <= slowing + ramp_ms, "{standing} ms");
+        }
+    }
 }

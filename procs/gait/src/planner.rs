@@ -31,6 +31,15 @@ pub const EXCURSION: f64 = 0.55;
 
 /// Tolerance on phase comparisons (fraction of a cycle), so that a phase accumulated from
 /// steps that divide the cycle exactly lands on the gait's events despite rounding.
+/// Fraction of the lift time T_e at the start of a swing in which the rising foot still goes
+/// with the ground (the stance law) before the quintic of thesis 6.29–6.37 takes it to its
+/// landing point. By 0.3 T_e the minimum-jerk lift has raised it 16 % of z_d (4.9 mm of the
+/// built-in 3 cm). Until then the unloading leg and the body's sag keep the foot on the
+/// ground, and the thesis's quintic, already pulling it forward, dragged it: with the body of
+/// issue 21 the feet slid 1–1.5 mm forward in their last 40 ms of contact (tripod at top speed:
+/// slip per stance 1.80 mm mean, 3.37 mm max; 1.05 / 2.22 mm with the hold).
+const LIFT_HOLD: f64 = 0.3;
+
 const PHASE_EPS: f64 = 1e-9;
 
 /// A gait switch asked for while walking that finds no re-timing of the legs within this many
@@ -675,6 +684,19 @@ impl GaitPlanner {
                     leg.z = 0.0;
                     leg.swing = false;
                     leg.down_for = 0.0;
+                } else if leg.swing_duration - (t_left - dt) < LIFT_HOLD * leg.lift_time {
+                    // The start of the lift: the foot rises but still goes with the ground
+                    // (the stance law), so that a foot that has not yet cleared it is not
+                    // dragged forward.
+                    leg.swing_left = t_left - dt;
+                    leg.p = disp.ground_point_after(leg.p);
+                    leg.v = new.ground_point_velocity(leg.p);
+                    leg.a = [
+                        -acc.vx + acc.yaw_rate * leg.p[1] + new.yaw_rate * leg.v[1],
+                        -acc.vy - acc.yaw_rate * leg.p[0] - new.yaw_rate * leg.v[0],
+                    ];
+                    let elapsed = leg.swing_duration - leg.swing_left;
+                    leg.z = leg.peak * min_jerk(elapsed / leg.lift_time);
                 } else {
                     leg.swing_left = t_left - dt;
                     // Thesis 6.29–6.37: a quintic from the present state to the landing point

@@ -60,6 +60,10 @@ enum Command {
     /// from a teleop input log in virtual time.
     #[command(subcommand)]
     Trace(hexapod_replay::cli::TraceCommand),
+    /// The simulated robot with its body: `sim walk` measures how well it walks, in virtual
+    /// time.
+    #[command(subcommand)]
+    Sim(hexapod_replay::sim_cli::SimCommand),
 }
 
 /// The processes of the controller, each run as its own OS process by the supervisor.
@@ -79,6 +83,16 @@ enum ProcCommand {
     Web(hexapod_web::process::WebArgs),
 }
 
+/// Every process's own start-time check of the configuration (issue 25): `hexapod config
+/// check`, `config show` and `run` refuse what a process would refuse after the launch, by
+/// running the very code the process runs at its start.
+pub const PROCESS_CHECKS: &[rt_config::ProcessCheck] = &[
+    hexapod_bus::shell::check_config,
+    hexapod_ik::check_config,
+    hexapod_gait::check_config,
+    hexapod_web::process::check_config,
+];
+
 /// The `hexapod` program: parses the command line and runs the subcommand.
 pub fn main() -> ExitCode {
     use tracing_subscriber::layer::{Layer as _, SubscriberExt as _};
@@ -97,12 +111,14 @@ pub fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     match cli.command {
-        None => hexapod_supervisor::run(hexapod_supervisor::RunArgs::main_job()),
-        Some(Command::Run(args)) => hexapod_supervisor::run(args),
+        None => {
+            hexapod_supervisor::run_checked(hexapod_supervisor::RunArgs::main_job(), PROCESS_CHECKS)
+        }
+        Some(Command::Run(args)) => hexapod_supervisor::run_checked(args, PROCESS_CHECKS),
         Some(Command::Status(args)) => hexapod_supervisor::status(args),
         Some(Command::Swap(args)) => hexapod_supervisor::swap(args),
         Some(Command::Stop(args)) => hexapod_supervisor::stop(args),
-        Some(Command::Config(cmd)) => rt_config::cli::run(cmd),
+        Some(Command::Config(cmd)) => rt_config::cli::run_with(cmd, PROCESS_CHECKS),
         Some(Command::Doctor(args)) => rt_config::doctor::run(args),
         Some(Command::Gait(cmd)) => hexapod_gait::cli::run(cmd),
         Some(Command::Kin(cmd)) => hexapod_ik::cli::run(cmd),
@@ -113,6 +129,7 @@ pub fn main() -> ExitCode {
         Some(Command::Servo(cmd)) => hexapod_servo_tools::cli::run(cmd),
         Some(Command::Proc(ProcCommand::Bus(args))) => args.run(),
         Some(Command::Trace(cmd)) => cmd.run(),
+        Some(Command::Sim(cmd)) => sim(cmd),
         Some(Command::Proc(ProcCommand::Teleop(args))) => hexapod_teleop::cli::run_teleop(args),
         Some(Command::Proc(ProcCommand::Gait(args))) => {
             exit_status("gait", hexapod_gait::process::run(args))
@@ -125,4 +142,71 @@ pub fn main() -> ExitCode {
         }
         Some(Command::Remote(args)) => hexapod_teleop::cli::run_remote(args),
     }
+}
+
+/// `hexapod sim ...`; with `walk --out FILE`, every bus cycle of the walk also goes to the web
+/// crate's offline MCAP recorder (the channels of `hexapod run --record`, in simulated time).
+fn sim(cmd: hexapod_replay::sim_cli::SimCommand) -> ExitCode {
+    use hexapod_replay::sim_cli::SimCommand;
+    match cmd {
+        SimCommand::Walk(a) if a.out.is_some() => walk_recorded(&a),
+        other => other.run(),
+    }
+}
+
+fn walk_recorded(a: &hexapod_replay::sim_cli::WalkArgs) -> ExitCode {
+    use hexapod_replay::sim_cli::{print_report, run_walk};
+    use hexapod_web::offline::{Cycle, OfflineRecording};
+    let Some(out) = a.out.clone() else {
+        return ExitCode::from(2);
+    };
+    let fail = |e: String| {
+        eprintln!("hexapod sim walk: {e}");
+        ExitCode::from(2)
+    };
+    let cfg = match rt_config::Config::resolve(a.config.as_deref()) {
+        Ok((cfg, _)) => cfg,
+        Err(e) => return fail(e.to_string()),
+    };
+    // Opened first, so that an unwritable path fails before the walk, not after it.
+    let mut rec = match OfflineRecording::create(&cfg, &out) {
+        Ok(r) => r,
+        Err(e) => return fail(e.to_string()),
+    };
+    let mut imu = Vec::new();
+    let report = run_walk(a, |s, run| {
+        imu.clear();
+        if let Some(body) = run.sim_mut().body_mut() {
+            while let Some(reading) = body.pop_imu() {
+                imu.push(reading.to_sample());
+            }
+        }
+        let truth = s.truth.to_sample();
+        let (feedback, bus) = (run.bus().feedback(s.t_us), run.bus().stats());
+        rec.on_cycle(&Cycle {
+            now_ns: s.t_us.saturating_mul(1000),
+            command: run.teleop_command(),
+            feet: run.foot_targets(),
+            joints: run.joint_targets(),
+            feedback: &feedback,
+            bus: &bus,
+            bus_input_time_ns: run.bus().input_time_ns(),
+            truth: Some(&truth),
+            imu: &imu,
+        });
+    });
+    let finished = rec.finish();
+    let report = match report {
+        Ok(r) => r,
+        Err(e) => {
+            // A walk refused for its arguments leaves no file behind.
+            let _ = std::fs::remove_file(&out);
+            return fail(e);
+        }
+    };
+    match finished {
+        Ok(file) => eprintln!("hexapod sim walk: wrote {}", file.display()),
+        Err(e) => return fail(e.to_string()),
+    }
+    print_report(a, &report)
 }

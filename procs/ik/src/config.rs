@@ -44,6 +44,20 @@ impl Body {
     }
 }
 
+/// The ik process's start-time check as a [`rt_config::ProcessCheck`]: builds the
+/// [`crate::node::IkNode`] that [`crate::process::run`] builds at its start and names the
+/// leg it refuses (issue 25: `hexapod config check` refuses what ik would refuse).
+pub fn check_config(cfg: &rt_config::Config) -> Vec<rt_config::Issue> {
+    match crate::node::IkNode::new(&cfg.robot) {
+        Ok(_) => Vec::new(),
+        Err(e) => vec![rt_config::Issue {
+            key: format!("robot.legs[{}]", usize::from(e.leg.number()) - 1),
+            reason: format!("ik refuses the geometry: {e}"),
+            location: None,
+        }],
+    }
+}
+
 /// The default foot points in S0 (the columns of the thesis's matrix L, eq. 6.19): each foot
 /// `stance_radius_m` out from its mount point along the mount yaw, at z = −standing height.
 pub fn default_foot_points(robot: &RobotConfig) -> [Vector3<f64>; LEGS] {

@@ -156,7 +156,7 @@ mod solve;
 pub mod targets;
 pub mod urdf;
 
-pub use config::default_foot_points;
+pub use config::{check_config, default_foot_points};
 pub use dh::{DhRow, FootPose};
 pub use geometry::{Body, BodyError, GeometryError, JointLimit, Leg, LegGeometry, LegId, LegMount};
 pub use solve::{

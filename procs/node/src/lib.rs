@@ -74,6 +74,7 @@ pub fn exit_status(name: &str, result: Result<(), NodeError>) -> std::process::E
             }
             tracing::error!(process = name, error = %chain, "process failed");
             eprintln!("hexapod proc {name}: {chain}");
+            supervised::leave_exit_reason(&chain);
             std::process::ExitCode::FAILURE
         }
     }

@@ -11,6 +11,46 @@ pub const ENV_SUPERVISOR_PID: &str = "HEXAPOD_SUPERVISOR_PID";
 /// socket, `hexapod_bus::swap`). Unset for a first start or a restart.
 pub const ENV_SWAP_FROM: &str = "HEXAPOD_SWAP_FROM";
 
+/// A directory, in the environment of every process the supervisor starts, where a process
+/// that fails leaves its reason: the file `<pid>.reason` (one line), which the supervisor
+/// reads when it reaps the process, so that a launch failure's last line says why (issue 25:
+/// it said only "exit status 1", the reason was lines above among other output).
+pub const ENV_EXIT_DIR: &str = "HEXAPOD_EXIT_DIR";
+
+/// Longest reason written, bytes (cut at a character boundary).
+pub const MAX_REASON_BYTES: usize = 2000;
+
+/// The reason file of process `pid` in `dir`.
+pub fn reason_file(dir: &std::path::Path, pid: u32) -> std::path::PathBuf {
+    dir.join(format!("{pid}.reason"))
+}
+
+/// Leaves `reason` for the supervisor (see [`ENV_EXIT_DIR`]); does nothing without a
+/// supervisor. Best effort: a failure to write is only logged.
+pub fn leave_exit_reason(reason: &str) {
+    let Some(dir) = std::env::var_os(ENV_EXIT_DIR) else {
+        return;
+    };
+    let mut end = reason.len().min(MAX_REASON_BYTES);
+    while !reason.is_char_boundary(end) {
+        end -= 1;
+    }
+    let line = reason[..end].replace('\n', " ");
+    let path = reason_file(std::path::Path::new(&dir), std::process::id());
+    if let Err(e) = std::fs::write(&path, line) {
+        tracing::warn!(file = %path.display(), error = %e, "cannot leave the exit reason");
+    }
+}
+
+/// The reason process `pid` left in `dir`, removing the file; `None` if it left none.
+pub fn take_exit_reason(dir: &std::path::Path, pid: u32) -> Option<String> {
+    let path = reason_file(dir, pid);
+    let text = std::fs::read_to_string(&path).ok()?;
+    let _ = std::fs::remove_file(&path);
+    let text = text.trim();
+    (!text.is_empty()).then(|| text.to_owned())
+}
+
 /// The PID in [`ENV_SWAP_FROM`], if this process was started to replace another one.
 pub fn swap_from() -> Option<u32> {
     std::env::var(ENV_SWAP_FROM).ok()?.trim().parse().ok()

@@ -59,3 +59,5 @@ pub mod firmware;
 pub mod line;
 pub mod log;
 pub mod pipeline;
+pub mod sim_cli;
+pub mod walk;

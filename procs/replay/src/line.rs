@@ -164,6 +164,11 @@ impl SimLine {
         &self.sim
     }
 
+    /// The simulated bus, mutable (e.g. to take the body's IMU readings).
+    pub fn sim_mut(&mut self) -> &mut BusSim {
+        &mut self.sim
+    }
+
     /// Runs the simulation up to `t_us` (faults included) and queues the bytes the host
     /// received.
     fn run_to(&mut self, t_us: u64) {

@@ -58,7 +58,7 @@ use hexapod_servo_sim::bus::BusSim;
 use hexapod_servo_sim::config::{ConfigError as SimConfigError, SimConfig};
 use hexapod_teleop::node::TeleopNode;
 use rt_config::{Config, EchoMode, JointConfig};
-use shm_types::{FootTargets, JointTargets, Sequencer};
+use shm_types::{FootTargets, JointTargets, Sequencer, TeleopCommand};
 
 use crate::line::{faults_of, SimLine, UnknownServo};
 use crate::log::{Event, TeleopLog};
@@ -214,6 +214,9 @@ struct Pipeline<'a> {
     ik: IkNode,
     ik_seq: Sequencer,
     joints: Option<JointTargets>,
+    /// The newest teleop command and foot targets (for a caller that records them).
+    command: Option<TeleopCommand>,
+    feet: Option<FootTargets>,
     /// `seq` of the joint targets last handed to the bus.
     handed_seq: u64,
     stats: RunStats,
@@ -244,6 +247,7 @@ impl Pipeline<'_> {
         if let Event::Command(c) = event {
             let mut cmd = self.teleop.on_line(t_ns, c);
             cmd.stamp = self.teleop_seq.next(t_ns, t_ns);
+            self.command = Some(cmd);
             self.stats.teleop_commands += 1;
             if let Some(feet) = self.gait.on_command(t_ns, &cmd) {
                 self.publish_feet(t_ns, feet);
@@ -254,6 +258,7 @@ impl Pipeline<'_> {
     fn publish_feet(&mut self, t_ns: u64, mut feet: FootTargets) {
         let input_ns = self.gait.input_time_ns();
         feet.stamp = self.gait_seq.next(input_ns, t_ns);
+        self.feet = Some(feet);
         if let Some(mut joints) = self.ik.on_feet(&feet) {
             joints.stamp = self.ik_seq.next(input_ns, t_ns);
             self.joints = Some(joints);
@@ -280,72 +285,176 @@ pub fn record(
     project: &Config,
     options: &Options,
 ) -> Result<Recording, ReplayError> {
-    let period_s = project.gait.period_s;
-    if !(1e-6..1e3).contains(&period_s) {
-        return Err(ReplayError::Period(period_s));
-    }
-    let gait = GaitNode::new(project).map_err(ReplayError::Gait)?;
-    let ik = IkNode::new(&project.robot).map_err(ReplayError::Ik)?;
-    let sc = schedule_config(project);
-    let joints: Vec<JointConfig> = project.robot.joints_in_bus_order().collect();
-    let sched = Scheduler::new(sc, &joints).map_err(ReplayError::Schedule)?;
-    let sim = BusSim::new(&sim_config(project)).map_err(ReplayError::Sim)?;
-    let line = SimLine::with_faults(sim, sc.echo == EchoMode::Echo, &faults_of(log))
-        .map_err(ReplayError::UnknownServo)?;
-    let mut io = VirtualIo::new(line, 0);
-    let mut bus = BusLoop::new(sched, true);
-    let mut p = Pipeline {
-        log,
-        next_entry: 0,
-        teleop: TeleopNode::new(project, None),
-        teleop_seq: Sequencer::new(),
-        gait,
-        gait_seq: Sequencer::new(),
-        ik,
-        ik_seq: Sequencer::new(),
-        joints: None,
-        handed_seq: 0,
-        stats: RunStats::default(),
-    };
-
+    let mut run = Run::new(log, project, &sim_config(project), options)?;
     let end_us = options.end_us.unwrap_or_else(|| log.duration_us());
-    // Line numbers of the written file: header, comments, then frames and cycle marks.
-    let mut next_line = 2 + options.comments.len();
-    let mut records: Vec<Record> = Vec::new();
-    while io.now_us < end_us {
-        let report = bus
-            .run_cycle(&mut io, &mut |now| p.latest(now), |ev: &WireEvent| {
+    while run.now_us() < end_us {
+        run.cycle()?;
+    }
+    Ok(run.finish())
+}
+
+/// A replay in progress, one bus cycle at a time: what [`record`] runs, open for a caller
+/// that looks at the simulated servos (and the robot's body) between cycles, as
+/// `hexapod sim walk` does.
+pub struct Run<'a> {
+    p: Pipeline<'a>,
+    io: VirtualIo<SimLine>,
+    bus: BusLoop,
+    sc: ScheduleConfig,
+    comments: Vec<String>,
+    /// Line numbers of the written file: header, comments, then frames and cycle marks.
+    next_line: usize,
+    records: Vec<Record>,
+    keep_records: bool,
+}
+
+impl<'a> Run<'a> {
+    /// Powers the simulated servos of `sim` up and readies every stage for `log` at t = 0.
+    ///
+    /// # Errors
+    /// [`ReplayError`] when the configuration cannot be run or a fault names an unknown servo.
+    pub fn new(
+        log: &'a TeleopLog,
+        project: &Config,
+        sim: &SimConfig,
+        options: &Options,
+    ) -> Result<Self, ReplayError> {
+        let period_s = project.gait.period_s;
+        if !(1e-6..1e3).contains(&period_s) {
+            return Err(ReplayError::Period(period_s));
+        }
+        let gait = GaitNode::new(project).map_err(ReplayError::Gait)?;
+        let ik = IkNode::new(&project.robot).map_err(ReplayError::Ik)?;
+        let sc = schedule_config(project);
+        let joints: Vec<JointConfig> = project.robot.joints_in_bus_order().collect();
+        let sched = Scheduler::new(sc, &joints).map_err(ReplayError::Schedule)?;
+        let sim = BusSim::new(sim).map_err(ReplayError::Sim)?;
+        let line = SimLine::with_faults(sim, sc.echo == EchoMode::Echo, &faults_of(log))
+            .map_err(ReplayError::UnknownServo)?;
+        Ok(Self {
+            p: Pipeline {
+                log,
+                next_entry: 0,
+                teleop: TeleopNode::new(project, None),
+                teleop_seq: Sequencer::new(),
+                gait,
+                gait_seq: Sequencer::new(),
+                ik,
+                ik_seq: Sequencer::new(),
+                joints: None,
+                command: None,
+                feet: None,
+                handed_seq: 0,
+                stats: RunStats::default(),
+            },
+            io: VirtualIo::new(line, 0),
+            bus: BusLoop::new(sched, true),
+            sc,
+            comments: options.comments.clone(),
+            next_line: 2 + options.comments.len(),
+            records: Vec::new(),
+            keep_records: true,
+        })
+    }
+
+    /// Keeps no trace records (a long run that needs only the servos and the body).
+    pub fn without_trace(mut self) -> Self {
+        self.keep_records = false;
+        self
+    }
+
+    /// Virtual time, µs.
+    pub fn now_us(&self) -> u64 {
+        self.io.now_us
+    }
+
+    /// The simulated servos (and their body).
+    pub fn sim(&self) -> &BusSim {
+        self.io.line.sim()
+    }
+
+    /// The simulated servos, mutable (to take the body's IMU readings).
+    pub fn sim_mut(&mut self) -> &mut BusSim {
+        self.io.line.sim_mut()
+    }
+
+    /// The gait planner's node.
+    pub fn gait(&self) -> &GaitNode {
+        &self.p.gait
+    }
+
+    /// The newest joint targets IK produced.
+    pub fn joint_targets(&self) -> Option<&JointTargets> {
+        self.p.joints.as_ref()
+    }
+
+    /// The newest teleop command the teleop stage produced.
+    pub fn teleop_command(&self) -> Option<&TeleopCommand> {
+        self.p.command.as_ref()
+    }
+
+    /// The newest foot targets gait produced.
+    pub fn foot_targets(&self) -> Option<&FootTargets> {
+        self.p.feet.as_ref()
+    }
+
+    /// The bus process's loop (its feedback and statistics).
+    pub fn bus(&self) -> &BusLoop {
+        &self.bus
+    }
+
+    /// Runs one bus cycle (and everything up to its end).
+    ///
+    /// # Errors
+    /// [`ReplayError::Schedule`] when the scheduler fails.
+    pub fn cycle(&mut self) -> Result<(), ReplayError> {
+        let (p, next_line, records, keep) = (
+            &mut self.p,
+            &mut self.next_line,
+            &mut self.records,
+            self.keep_records,
+        );
+        let report = self
+            .bus
+            .run_cycle(&mut self.io, &mut |now| p.latest(now), |ev: &WireEvent| {
                 if ev.cycle_start {
-                    next_line += 1;
+                    *next_line += 1;
                 }
-                records.push(ev.record(next_line));
-                next_line += 1;
+                if keep {
+                    records.push(ev.record(*next_line));
+                }
+                *next_line += 1;
             })
             .map_err(ReplayError::Schedule)?;
-        p.stats.cycles += 1;
+        self.p.stats.cycles += 1;
         for &lat in &report.input_latency_ns
             [..usize::from(report.inputs_on_wire).min(report.input_latency_ns.len())]
         {
             let us = lat / 1000;
-            p.stats.inputs_on_wire += 1;
-            p.stats.latency_sum_us += us;
-            p.stats.latency_max_us = p.stats.latency_max_us.max(us);
+            self.p.stats.inputs_on_wire += 1;
+            self.p.stats.latency_sum_us += us;
+            self.p.stats.latency_max_us = self.p.stats.latency_max_us.max(us);
+        }
+        Ok(())
+    }
+
+    /// The recording so far.
+    pub fn finish(mut self) -> Recording {
+        let g = *self.p.gait.counters();
+        self.p.stats.gait_steps = g.steps;
+        self.p.stats.watchdog_steps = g.watchdog_steps;
+        self.p.stats.bad_foot_targets = self.p.ik.bad_samples();
+        Recording {
+            trace: Trace::new(self.sc.baud, self.records),
+            comments: self.comments,
+            end_us: self.io.now_us,
+            stats: self.p.stats,
+            bus: *self.bus.scheduler().counters(),
+            gait: *self.p.gait.planner().counters(),
+            ik: *self.p.ik.counters(),
+            rules: self.sc.rules,
         }
     }
-    let g = *p.gait.counters();
-    p.stats.gait_steps = g.steps;
-    p.stats.watchdog_steps = g.watchdog_steps;
-    p.stats.bad_foot_targets = p.ik.bad_samples();
-    Ok(Recording {
-        trace: Trace::new(sc.baud, records),
-        comments: options.comments.clone(),
-        end_us: io.now_us,
-        stats: p.stats,
-        bus: *bus.scheduler().counters(),
-        gait: *p.gait.planner().counters(),
-        ik: *p.ik.counters(),
-        rules: sc.rules,
-    })
 }
 
 #[cfg(test)]

@@ -48,6 +48,7 @@ use std::collections::{BTreeMap, VecDeque};
 use servo_fw::protocol::RESPONSE_MAX_LEN;
 use servo_fw::{Baud, Counters, FirmwareConfig};
 
+use crate::body::BodyCoupling;
 use crate::config::{ConfigError, SimConfig};
 use crate::faults::{FaultStats, Injector, PowerEvent};
 use crate::plant::Potentiometer;
@@ -145,6 +146,12 @@ struct Slot {
     connected: bool,
 }
 
+impl AsMut<SimServo> for Slot {
+    fn as_mut(&mut self) -> &mut SimServo {
+        &mut self.unit
+    }
+}
+
 /// Servos and their plants on one simulated bus. See the module docs.
 #[derive(Debug)]
 pub struct BusSim {
@@ -159,6 +166,8 @@ pub struct BusSim {
     delivered: VecDeque<WireByte>,
     stats: BusStats,
     faults: Injector,
+    /// The robot's body, when the servos drive one ([`SimConfig::body`]).
+    body: Option<BodyCoupling>,
 }
 
 /// End time of byte `k` (0-based) of a burst starting at `start` at `baud`.
@@ -178,6 +187,12 @@ fn baud_of(bits_per_second: u32) -> Option<Baud> {
         .filter_map(Baud::from_code)
         .find(|b| b.bits_per_second() == bits_per_second)
 }
+
+/// Largest gap between two bytes of one burst ([`BusSim::next_burst_end_us`]), µs: the
+/// bytes of a frame follow each other without one.
+pub const BURST_GAP_US: u64 = 2;
+/// Longest burst handed over at once, µs (a long frame is delivered in parts this long).
+pub const BURST_MAX_US: u64 = 1_000;
 
 /// Seed mix of the calibration-error stream ([`SimConfig::calibration_error_deg`]).
 const CALIBRATION_STREAM: u64 = 0xCA11_B4A7_E000_0001;
@@ -209,6 +224,24 @@ impl BusSim {
             key: "baud".into(),
             reason: "not a servo baud rate".into(),
         })?;
+        let start_deg = |i: usize| {
+            config
+                .override_of(i)
+                .and_then(|o| o.start_angle_deg)
+                .unwrap_or(config.start_angle_deg)
+        };
+        let (body, body_start) = match &config.body {
+            Some(spec) => {
+                let (b, starts) =
+                    BodyCoupling::new(spec, &config.motor, config.servos, config.first_id)
+                        .map_err(|e| ConfigError::Invalid {
+                            key: "sim".into(),
+                            reason: e.to_string(),
+                        })?;
+                (Some(b), starts)
+            }
+            None => (None, vec![None; config.servos]),
+        };
         let mut slots = Vec::with_capacity(config.servos);
         for i in 0..config.servos {
             let mut rng = SplitMix64::for_servo(config.seed, i);
@@ -231,9 +264,11 @@ impl BusSim {
                 load: o.and_then(|o| o.load).unwrap_or(config.load),
                 pot: o.and_then(|o| o.potentiometer).unwrap_or(drawn),
                 calibration_error_deg,
-                start_angle_deg: o
-                    .and_then(|o| o.start_angle_deg)
-                    .unwrap_or(config.start_angle_deg),
+                start_angle_deg: body_start
+                    .get(i)
+                    .copied()
+                    .flatten()
+                    .unwrap_or_else(|| start_deg(i)),
                 firmware: FirmwareConfig {
                     protocol: config.protocol_of(i),
                     ..FirmwareConfig::default()
@@ -243,10 +278,13 @@ impl BusSim {
                     .as_ref()
                     .map(|d| d.join(format!("servo-{i}.eeprom"))),
             };
-            let unit = SimServo::new(&spec).map_err(|e| ConfigError::Invalid {
+            let mut unit = SimServo::new(&spec).map_err(|e| ConfigError::Invalid {
                 key: format!("servo {i}"),
                 reason: e.to_string(),
             })?;
+            if body.as_ref().is_some_and(|b| b.drives_joint(i)) {
+                unit.set_external_mechanics(true, 0);
+            }
             slots.push(Slot {
                 unit,
                 next_control_us: phase,
@@ -271,7 +309,18 @@ impl BusSim {
                 let i = usize::from(id.checked_sub(config.first_id)?);
                 (i < config.servos).then_some(i)
             }),
+            body,
         })
+    }
+
+    /// The robot's body under the servos, if they drive one.
+    pub fn body(&self) -> Option<&BodyCoupling> {
+        self.body.as_ref()
+    }
+
+    /// The robot's body, mutable (to take its IMU readings).
+    pub fn body_mut(&mut self) -> Option<&mut BodyCoupling> {
+        self.body.as_mut()
     }
 
     /// The present of the simulation, µs of virtual time.
@@ -429,7 +478,11 @@ impl BusSim {
     /// The earliest time at which something happens on the bus or in a servo, µs.
     pub fn next_event_us(&self) -> u64 {
         let wire = self.pending.keys().next().map_or(u64::MAX, |k| k.0);
-        let wire = wire.min(self.faults.next_event_us());
+        let wire = wire.min(self.faults.next_event_us()).min(
+            self.body
+                .as_ref()
+                .map_or(u64::MAX, BodyCoupling::next_tick_us),
+        );
         let slots = self
             .slots
             .iter()
@@ -444,13 +497,41 @@ impl BusSim {
     /// steps never emit bytes, so they can be run late, in a batch.
     pub fn next_output_us(&self) -> u64 {
         let wire = self.pending.keys().next().map_or(u64::MAX, |k| k.0);
-        let tx = self
-            .slots
+        wire.min(self.next_response_us())
+    }
+
+    /// When the next servo will start a response, µs (`u64::MAX`: none pending).
+    fn next_response_us(&self) -> u64 {
+        self.slots
             .iter()
             .filter_map(|s| s.tx_poll_us)
             .min()
-            .unwrap_or(u64::MAX);
-        wire.min(tx)
+            .unwrap_or(u64::MAX)
+    }
+
+    /// The end of the burst of bytes that starts with the next byte to be delivered: the
+    /// last byte of the frames already on the wire that follow it back to back (gaps of at
+    /// most [`BURST_GAP_US`]), at most [`BURST_MAX_US`] after it; or, if sooner, the next
+    /// time a servo will start a response (which puts its frame on the wire). A real-time
+    /// shell that wakes at this time instead of at every byte hands the host whole frames
+    /// at the instant their last byte ends, which is when a host stamps a received frame
+    /// (its end minus its duration) and when it may act on it: nothing it can observe
+    /// changes, and it wakes once a frame instead of once a byte (`u64::MAX`: nothing
+    /// pending).
+    pub fn next_burst_end_us(&self) -> u64 {
+        let tx = self.next_response_us();
+        let mut it = self.pending.values();
+        let Some(first) = it.next() else {
+            return tx;
+        };
+        let mut end = first.end_us;
+        for wb in it {
+            if wb.start_us > end + BURST_GAP_US || wb.end_us > first.end_us + BURST_MAX_US {
+                break;
+            }
+            end = end.max(wb.end_us);
+        }
+        end.min(tx.max(first.end_us))
     }
 
     /// Runs every event up to and including `t_us`; the present becomes `t_us` (never moves
@@ -484,14 +565,20 @@ impl BusSim {
                 self.deliver(wb);
             }
         }
-        // 2. Control steps.
+        // 2. The body's physics step (the control steps at this µs sample its result).
+        if let Some(body) = &mut self.body {
+            if body.next_tick_us() == t {
+                body.tick(t, &mut self.slots);
+            }
+        }
+        // 3. Control steps.
         for slot in &mut self.slots {
             if slot.next_control_us == t {
                 slot.unit.control_step(t);
                 slot.next_control_us = t + T_CYCLE_US;
             }
         }
-        // 3. Responses whose delay has passed.
+        // 4. Responses whose delay has passed.
         for i in 0..self.slots.len() {
             if self.slots[i].tx_poll_us == Some(t) {
                 self.poll_tx(i, t);

@@ -24,7 +24,7 @@ use std::process::ExitCode;
 
 use hexapod_node::signals::{self, SignalFlag};
 use hexapod_node::{Flow, NodeError, Process};
-use shm_types::ProcessKind;
+use shm_types::{Imu, ProcessKind, ProcessState, SimTruth};
 
 use servo_fw::calibration::{Calibration, CalibrationError, CalibrationPoint};
 use servo_fw::spline::{CubicSpline, SplineError};
@@ -97,29 +97,41 @@ pub enum ServoCommand {
 #[derive(Debug, Clone, clap::Args)]
 pub struct StepArgs {
     /// Proportional gain(s), comma separated: one curve each (K_P in V/V, servo-fw units).
-    #[arg(long, value_delimiter = ',', default_value = "4")]
+    /// Default: the robot's `[bus.gains]` (what the bus writes to every servo).
+    #[arg(long, value_delimiter = ',')]
     pub kp: Vec<f32>,
-    /// Integral gain, 1/s.
-    #[arg(long, default_value_t = PidGains::THESIS.ki)]
-    pub ki: f32,
-    /// Derivative gain, s.
-    #[arg(long, default_value_t = PidGains::THESIS.kd)]
-    pub kd: f32,
-    /// Velocity feed-forward K_V, V·s/rad (register 24; 0 = the thesis's loop).
-    #[arg(long, default_value_t = 0.0)]
-    pub kv: f32,
-    /// Friction feed-forward K_F, V (register 25).
-    #[arg(long, default_value_t = 0.0)]
-    pub kf: f32,
-    /// Acceleration feed-forward K_A, V·s²/rad (register 26).
-    #[arg(long, default_value_t = 0.0)]
-    pub ka: f32,
-    /// Set-point speed limit, rad/s (register 27; 0 = none).
-    #[arg(long, default_value_t = 0.0)]
-    pub speed_limit: f32,
-    /// Set-point acceleration limit, rad/s² (register 28; 0 = none).
-    #[arg(long, default_value_t = 0.0)]
-    pub accel_limit: f32,
+    /// Integral gain, 1/s (default: `[bus.gains] ki`).
+    #[arg(long)]
+    pub ki: Option<f32>,
+    /// Derivative gain, s (default: `[bus.gains] kd`).
+    #[arg(long)]
+    pub kd: Option<f32>,
+    /// Velocity feed-forward K_V, V·s/rad (register 24; default: `[bus.gains] kv`).
+    #[arg(long)]
+    pub kv: Option<f32>,
+    /// Friction feed-forward K_F, V (register 25; default: `[bus.gains] kf`).
+    #[arg(long)]
+    pub kf: Option<f32>,
+    /// Acceleration feed-forward K_A, V·s²/rad (register 26; default: `[bus.gains] ka`).
+    #[arg(long)]
+    pub ka: Option<f32>,
+    /// Set-point speed limit, rad/s (register 27; 0 = none; default:
+    /// `[bus.gains] speed_limit_radps`).
+    #[arg(long)]
+    pub speed_limit: Option<f32>,
+    /// Set-point acceleration limit, rad/s² (register 28; 0 = none; default:
+    /// `[bus.gains] accel_limit_radps2`).
+    #[arg(long)]
+    pub accel_limit: Option<f32>,
+    /// Start from the thesis's gains instead of the configuration's: K_P 4, K_I 0.0001,
+    /// K_D 0.01, no feed-forward, no set-point limits (the firmware's power-up values; thesis
+    /// fig. 2.7 is `--thesis --kp 2.5,4,5.1,6`). Flags given still win.
+    #[arg(long)]
+    pub thesis: bool,
+    /// Configuration file whose `[bus.gains]` are the defaults (default: the usual search
+    /// order).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Start angle, degrees (45..315).
     #[arg(long, default_value_t = 135.0)]
     pub from_deg: f64,
@@ -266,6 +278,11 @@ pub fn apply_fault_args(f: &mut rt_config::SimFaults, args: &SimArgs) -> Result<
     Ok(())
 }
 
+/// Longest the line is served between two publications of the truth and the IMU.
+const PUBLISH_EVERY: std::time::Duration = std::time::Duration::from_millis(5);
+/// Period of the published ground truth, µs of simulated time (100 Hz).
+const TRUTH_PERIOD_US: u64 = 10_000;
+
 /// Runs `hexapod proc servo-sim` until SIGINT or SIGTERM (or `--duration`): the simulated
 /// servos on their pty, a heartbeat for the supervisor, the per-servo table on SIGUSR1 and at
 /// the end.
@@ -288,15 +305,68 @@ fn serve(args: &SimArgs) -> Result<(), NodeError> {
         baud,
         "servo-sim ready"
     );
-    p.run_until_stopped(|_, wait, _| {
+    // The body's ground truth (simulation only: observers read it, no controller does) and
+    // its simulated IMU, published between polls of the line.
+    let mut truth_tx = p.publisher::<SimTruth>(false)?;
+    let mut imu_tx = p.publisher::<Imu>(false)?;
+    let mut next_truth_us = 0u64;
+    // How well the body keeps pace with the clock: the simulated time of its last step
+    // against the shell's clock after each poll (it runs every step up to now, none skipped).
+    let started = std::time::Instant::now();
+    let mut lag_max_us = 0u64;
+    let mut lag_over_2ms = 0u64;
+    p.run_until_stopped(|_, wait, health| {
         if dump.take() {
             eprint!("{}", shell.report());
         }
-        match shell.poll(wait) {
-            Ok(()) => Flow::Continue,
-            Err(e) => Flow::Fail(NodeError::run("servo simulator", e)),
+        if let Err(e) = shell.poll(wait.min(PUBLISH_EVERY)) {
+            return Flow::Fail(NodeError::run("servo simulator", e));
         }
+        let now_us = shell.now_us();
+        let Some(body) = shell.sim_mut().body_mut() else {
+            return Flow::Continue;
+        };
+        if let Some(d) = body.take_new_divergence() {
+            tracing::error!(
+                reason = %d,
+                sim_time_s = body.robot().time_s(),
+                "the body's simulation diverged: its motion is stopped there"
+            );
+            health.errors += 1;
+        }
+        if body.divergence().is_some() {
+            health.state = ProcessState::Degraded;
+        }
+        while let Some(r) = body.pop_imu() {
+            if imu_tx.publish(r.to_sample(), 0).is_err() {
+                health.errors += 1;
+            }
+        }
+        let truth = body.truth();
+        let t_us = (truth.time_s * 1e6) as u64;
+        let lag = now_us.saturating_sub(t_us);
+        lag_max_us = lag_max_us.max(lag);
+        lag_over_2ms += u64::from(lag > 2_000);
+        if t_us >= next_truth_us {
+            next_truth_us = t_us + TRUTH_PERIOD_US;
+            if truth_tx.publish(truth.to_sample(), 0).is_err() {
+                health.errors += 1;
+            }
+        }
+        Flow::Continue
     })?;
+    if let Some(body) = shell.sim().body() {
+        let wall = started.elapsed().as_secs_f64();
+        let sim_s = body.robot().time_s();
+        tracing::info!(
+            steps = body.robot().steps(),
+            sim_s,
+            wall_s = wall,
+            lag_max_ms = lag_max_us as f64 * 1e-3,
+            polls_lagging_2ms = lag_over_2ms,
+            "servo-sim body: simulated time against the clock"
+        );
+    }
     let summary = shell.finish();
     eprint!(
         "{}",
@@ -321,10 +391,79 @@ pub fn run_servo(cmd: ServoCommand) -> ExitCode {
     }
 }
 
+/// The gains of a step: each flag, else the configuration's `[bus.gains]` (or the thesis's
+/// with `--thesis`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepGains {
+    /// K_P of each curve.
+    pub kp: Vec<f32>,
+    /// K_I.
+    pub ki: f32,
+    /// K_D.
+    pub kd: f32,
+    /// K_V.
+    pub kv: f32,
+    /// K_F.
+    pub kf: f32,
+    /// K_A.
+    pub ka: f32,
+    /// Set-point speed limit, rad/s.
+    pub speed_limit: f32,
+    /// Set-point acceleration limit, rad/s².
+    pub accel_limit: f32,
+}
+
+/// The gains `a` asks for (see [`StepGains`]).
+///
+/// # Errors
+/// The configuration's error, as text naming the file or key.
+pub fn step_gains(a: &StepArgs) -> Result<StepGains, String> {
+    let base = if a.thesis {
+        StepGains {
+            kp: vec![PidGains::THESIS.kp],
+            ki: PidGains::THESIS.ki,
+            kd: PidGains::THESIS.kd,
+            kv: 0.0,
+            kf: 0.0,
+            ka: 0.0,
+            speed_limit: 0.0,
+            accel_limit: 0.0,
+        }
+    } else {
+        let (cfg, _) =
+            rt_config::Config::resolve(a.config.as_deref()).map_err(|e| e.to_string())?;
+        // A key the configuration leaves unset is the firmware's power-up value, as on the
+        // servo the bus leaves it alone.
+        let b = &cfg.bus.gains;
+        let t = PidGains::THESIS;
+        StepGains {
+            kp: vec![b.kp.unwrap_or(t.kp)],
+            ki: b.ki.unwrap_or(t.ki),
+            kd: b.kd.unwrap_or(t.kd),
+            kv: b.kv.unwrap_or(0.0),
+            kf: b.kf.unwrap_or(0.0),
+            ka: b.ka.unwrap_or(0.0),
+            speed_limit: b.speed_limit_radps.unwrap_or(0.0),
+            accel_limit: b.accel_limit_radps2.unwrap_or(0.0),
+        }
+    };
+    Ok(StepGains {
+        kp: if a.kp.is_empty() {
+            base.kp
+        } else {
+            a.kp.clone()
+        },
+        ki: a.ki.unwrap_or(base.ki),
+        kd: a.kd.unwrap_or(base.kd),
+        kv: a.kv.unwrap_or(base.kv),
+        kf: a.kf.unwrap_or(base.kf),
+        ka: a.ka.unwrap_or(base.ka),
+        speed_limit: a.speed_limit.unwrap_or(base.speed_limit),
+        accel_limit: a.accel_limit.unwrap_or(base.accel_limit),
+    })
+}
+
 fn run_step(a: &StepArgs) -> Result<(), String> {
-    if a.kp.is_empty() {
-        return Err("--kp needs at least one gain".into());
-    }
     if !(a.period_ms.is_finite() && a.period_ms >= 0.0) {
         return Err(format!("--period-ms {} must be >= 0", a.period_ms));
     }
@@ -333,19 +472,20 @@ fn run_step(a: &StepArgs) -> Result<(), String> {
         ..LoadTorque::default()
     };
     load.validate().map_err(|e| format!("--load-nm: {e}"))?;
+    let g = step_gains(a)?;
     let mut responses = Vec::new();
-    for &kp in &a.kp {
+    for &kp in &g.kp {
         let spec = StepSpec {
             gains: PidGains {
                 kp,
-                ki: a.ki,
-                kd: a.kd,
+                ki: g.ki,
+                kd: g.kd,
             },
-            kv: a.kv,
-            kf: a.kf,
-            ka: a.ka,
-            speed_limit_rad_s: a.speed_limit,
-            accel_limit_rad_s2: a.accel_limit,
+            kv: g.kv,
+            kf: g.kf,
+            ka: g.ka,
+            speed_limit_rad_s: g.speed_limit,
+            accel_limit_rad_s2: g.accel_limit,
             from_deg: a.from_deg,
             to_deg: a.to_deg,
             seconds: a.seconds,
@@ -497,13 +637,15 @@ mod tests {
     fn step_args(dir: &std::path::Path) -> StepArgs {
         StepArgs {
             kp: vec![2.5, 4.0, 5.1, 6.0],
-            ki: PidGains::THESIS.ki,
-            kd: PidGains::THESIS.kd,
-            kv: 0.0,
-            kf: 0.0,
-            ka: 0.0,
-            speed_limit: 0.0,
-            accel_limit: 0.0,
+            ki: None,
+            kd: None,
+            kv: None,
+            kf: None,
+            ka: None,
+            speed_limit: None,
+            accel_limit: None,
+            thesis: true,
+            config: None,
             from_deg: 135.0,
             to_deg: 225.0,
             seconds: 1.0,
@@ -542,11 +684,37 @@ mod tests {
     }
 
     #[test]
-    fn step_rejects_bad_arguments() {
+    fn step_gains_come_from_the_configuration_unless_the_thesis_is_asked_for() {
         let dir = tempfile::tempdir().unwrap();
         let mut a = step_args(dir.path());
         a.kp.clear();
-        assert!(run_step(&a).is_err());
+        a.thesis = false;
+        let file = dir.path().join("robot.toml");
+        std::fs::write(&file, "[bus.gains]\nkp = 12.0\n").unwrap();
+        a.config = Some(file);
+        let g = step_gains(&a).unwrap();
+        let builtin = rt_config::Config::default().bus.gains;
+        // The file's K_P, the built-in rest: what the bus would write.
+        assert_eq!(g.kp, vec![12.0]);
+        assert_eq!(Some(g.ki), builtin.ki);
+        assert_eq!(Some(g.accel_limit), builtin.accel_limit_radps2);
+        a.thesis = true;
+        a.kd = Some(0.05);
+        let g = step_gains(&a).unwrap();
+        assert_eq!(g.kp, vec![PidGains::THESIS.kp]);
+        assert_eq!(
+            (g.ki, g.kd, g.kv, g.speed_limit),
+            (PidGains::THESIS.ki, 0.05, 0.0, 0.0)
+        );
+    }
+
+    #[test]
+    fn step_rejects_bad_arguments() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut a = step_args(dir.path());
+        a.config = Some(dir.path().join("missing.toml"));
+        a.thesis = false;
+        assert!(run_step(&a).unwrap_err().contains("missing.toml"));
         let mut a = step_args(dir.path());
         a.to_deg = 400.0;
         assert!(run_step(&a).unwrap_err().contains("45…315"));

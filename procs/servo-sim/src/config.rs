@@ -89,6 +89,11 @@ pub struct SimConfig {
     pub storage_dir: Option<PathBuf>,
     /// Faults to inject ([`crate::faults`]); none by default.
     pub faults: rt_config::SimFaults,
+    /// The robot's body the servos drive ([`crate::body`]); `None`: the servos turn unloaded
+    /// (each with its `load`). Built from the project configuration (`[sim] physics`), not
+    /// from a plant file.
+    #[serde(skip)]
+    pub body: Option<crate::body::BodySpec>,
 }
 
 impl Default for SimConfig {
@@ -106,6 +111,7 @@ impl Default for SimConfig {
             overrides: Vec::new(),
             storage_dir: None,
             faults: rt_config::SimFaults::default(),
+            body: None,
         }
     }
 }
@@ -178,6 +184,11 @@ impl SimConfig {
             },
             storage_dir: ss.storage_dir.clone(),
             faults: ss.faults.clone(),
+            body: project.sim.physics.then(|| crate::body::BodySpec {
+                robot: project.robot.clone(),
+                world: project.sim.clone(),
+                start: crate::body::BodyStart::Lying,
+            }),
             ..SimConfig::default()
         }
     }

@@ -26,6 +26,7 @@
 //! | [`plant`] | the physical model of one servo, pure and fixed-step; its parameters and their sources |
 //! | [`unit`] | [`unit::SimServo`]: firmware + plant, the control loop's sampling and zero-order hold |
 //! | [`bus`] | [`bus::BusSim`]: the servos on one wire in virtual time: pacing, echo, collisions, baud rates |
+//! | [`body`] | the robot's rigid body under the servos (`[sim] physics`): motor torques in, joint angles out, ground truth, simulated IMU |
 //! | [`step`] | one servo's step response through real request frames (thesis fig. 2.7) |
 //! | [`shell`] | the real-time loop: `BusSim` against the monotonic clock behind the [`pty`] |
 //! | [`config`] | [`config::SimConfig`] (serde, validated), [`config::PlantFile`] |
@@ -61,6 +62,7 @@
 //! The winding inductance, the PWM ripple, backlash and the potentiometer's noise are not
 //! modelled; the current sense reads the magnitude of the averaged current.
 
+pub mod body;
 pub mod bus;
 pub mod cli;
 pub mod config;

@@ -438,6 +438,72 @@ impl Plant {
     }
 }
 
+/// Speed below which the gear train's friction is modelled as a steep viscous band, rad/s
+/// (a regularised stick: under the break-away torque a joint creeps at most this fast).
+pub const STICK_BAND_RAD_S: f64 = 0.02;
+
+impl Plant {
+    /// What the servo does to its output over the next physics step when the mechanics are
+    /// computed outside (the robot's rigid body, `hexapod-physics`): `(τ0, c)` such that the
+    /// output torque is `τ = τ0 − c·ω`, with ω the speed at the end of the step (implicit).
+    ///
+    /// The motor is `η·K_e·(V − K_e·ω)/R` (the driver's current limit, when the present speed
+    /// would exceed it, holds the torque at the limit); the gear train adds viscous friction
+    /// and Coulomb friction, which within [`STICK_BAND_RAD_S`] of rest is a damping that
+    /// reaches the break-away torque at the band's edge. The load is whatever the body does.
+    pub fn drive(&self, bridge: Bridge) -> (f64, f64) {
+        let p = &self.p;
+        let k_t = p.gear_efficiency * p.ke_v_s_per_rad;
+        let (mut a, mut c) = match bridge {
+            Bridge::Drive(v) if v.is_finite() => {
+                let v = v.clamp(-p.supply_v, p.supply_v);
+                let i_now = (v - p.ke_v_s_per_rad * self.omega) / p.resistance_ohm;
+                if i_now.abs() > p.driver_current_limit_a {
+                    (k_t * p.driver_current_limit_a.copysign(i_now), 0.0)
+                } else {
+                    (
+                        k_t * v / p.resistance_ohm,
+                        k_t * p.ke_v_s_per_rad / p.resistance_ohm,
+                    )
+                }
+            }
+            _ => (0.0, 0.0),
+        };
+        c += p.viscous_nm_s_per_rad;
+        if self.omega.abs() < STICK_BAND_RAD_S {
+            c += p.static_nm / STICK_BAND_RAD_S;
+        } else {
+            a -= p.coulomb_nm.copysign(self.omega);
+        }
+        (a, c)
+    }
+
+    /// Takes the output's angle and speed from outside (after a physics step of `h_s`
+    /// seconds driven by [`Plant::drive`]): the current that flowed, the winding's heating.
+    /// Non-finite inputs are ignored (the state stays as it was).
+    pub fn follow(&mut self, bridge: Bridge, theta_rad: f64, omega_rad_s: f64, h_s: f64) {
+        if !(theta_rad.is_finite() && omega_rad_s.is_finite() && h_s.is_finite() && h_s > 0.0) {
+            return;
+        }
+        let p = &self.p;
+        let current = match bridge {
+            Bridge::Drive(v) if v.is_finite() => {
+                let v = v.clamp(-p.supply_v, p.supply_v);
+                let i = (v - p.ke_v_s_per_rad * omega_rad_s) / p.resistance_ohm;
+                i.clamp(-p.driver_current_limit_a, p.driver_current_limit_a)
+            }
+            _ => 0.0,
+        };
+        let power = current * current * p.resistance_ohm;
+        let dt = (power - (self.temperature - p.ambient_c) / p.thermal_resistance_k_per_w)
+            / p.thermal_capacitance_j_per_k;
+        self.temperature += h_s * dt;
+        self.theta = theta_rad;
+        self.omega = omega_rad_s;
+        self.current = current;
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 enum CurrentOf {
     Fixed(f64),

@@ -16,7 +16,11 @@
 //! has left the simulated line. Control loops emit no bytes, so the shell runs them in
 //! batches whenever it wakes (at least every 5 ms); each still sees the virtual time of its
 //! own 2.14 ms tick, so batching changes nothing the host can observe. The shell wakes up
-//! exactly for the next byte that can appear on the line.
+//! when the frame in flight ends (or a servo starts a response) and writes the whole frame
+//! at once, at the instant its last bit leaves the line: a host stamps a received frame at
+//! its end minus its duration and can act on it only then, so it sees the same times as
+//! byte by byte, with one wake-up a frame instead of one a byte (which cost the simulator
+//! about 40 % of a core in the kernel at 1 Mbaud).
 //!
 //! The host's baud rate is read from the pty's termios before each burst is fed, so a host
 //! that switches speed after a baud write is followed. If the host stops reading, its input
@@ -137,12 +141,23 @@ impl Shell {
         })
     }
 
+    /// The simulated bus (and its body).
+    pub fn sim(&self) -> &BusSim {
+        &self.sim
+    }
+
+    /// The simulated bus, mutable (to take the body's IMU readings).
+    pub fn sim_mut(&mut self) -> &mut BusSim {
+        &mut self.sim
+    }
+
     /// The pty (its slave path, for the log).
     pub fn pty(&self) -> &Pty {
         &self.pty
     }
 
-    fn now_us(&self) -> u64 {
+    /// The shell's clock: µs of virtual time, which runs with CLOCK_MONOTONIC.
+    pub fn now_us(&self) -> u64 {
         POWER_UP_US + self.start.elapsed().as_micros() as u64
     }
 
@@ -183,9 +198,11 @@ impl Shell {
             }
         }
 
+        // Whole frames: wake when the burst in flight ends (or a servo starts a response),
+        // not at each of its bytes (BusSim::next_burst_end_us).
         let wake = self
             .sim
-            .next_output_us()
+            .next_burst_end_us()
             .min(now + MAX_SLEEP_US)
             .min(until_us.max(now));
         let wait_us = wake.saturating_sub(self.now_us());

@@ -123,6 +123,9 @@ pub struct SimServo {
     boot_config: FirmwareConfig,
     /// The servo has power (see [`SimServo::power_off`]).
     powered: bool,
+    /// The output's mechanics come from outside (the robot's body): the time of the last
+    /// [`SimServo::follow`], µs; `None` when the plant integrates its own shaft.
+    external_since_us: Option<u64>,
 }
 
 impl SimServo {
@@ -170,7 +173,52 @@ impl SimServo {
             peak_current_a: 0.0,
             current_sample_a: 0.0,
             sample_armed: false,
+            external_since_us: None,
         })
+    }
+
+    /// Hands the output's mechanics to the robot's body (`true`): from now on the plant only
+    /// computes the motor's drive ([`SimServo::drive`]) and takes the angle and speed the body
+    /// gives ([`SimServo::follow`]).
+    pub fn set_external_mechanics(&mut self, external: bool, now_us: u64) {
+        self.external_since_us = external.then_some(now_us);
+    }
+
+    /// Whether the body computes this servo's mechanics.
+    pub fn has_external_mechanics(&self) -> bool {
+        self.external_since_us.is_some()
+    }
+
+    /// What the servo does to its output over the next physics step: `(τ0, c)`, output torque
+    /// `τ0 − c·ω` in the servo's own sense (see [`Plant::drive`]).
+    pub fn drive(&self) -> (f64, f64) {
+        self.plant.drive(self.bridge)
+    }
+
+    /// The body's step ending at `now_us` (of `h_s` seconds) left the output at `theta_rad`
+    /// turning at `omega_rad_s` (servo angle, radians).
+    pub fn follow(&mut self, now_us: u64, theta_rad: f64, omega_rad_s: f64, h_s: f64) {
+        self.plant.follow(self.bridge, theta_rad, omega_rad_s, h_s);
+        let i = self.plant.current_a().abs();
+        self.peak_current_a = self.peak_current_a.max(i);
+        if self.sample_armed {
+            self.current_sample_a = i;
+            self.sample_armed = false;
+        }
+        self.external_since_us = Some(now_us);
+        self.last_step_us = Some(now_us);
+    }
+
+    /// The output angle at `now_us`, degrees: the plant's, or with the body's mechanics the
+    /// last step's angle carried on at its speed (a step is up to 1 ms old).
+    fn angle_deg_at(&self, now_us: u64) -> f64 {
+        match self.external_since_us {
+            Some(t) => {
+                let dt = now_us.saturating_sub(t) as f64 * 1e-6;
+                (self.plant.angle_rad() + self.plant.speed_rad_s() * dt).to_degrees()
+            }
+            None => self.plant.angle_deg(),
+        }
     }
 
     /// The firmware.
@@ -253,6 +301,10 @@ impl SimServo {
             self.last_step_us = Some(now_us);
             return;
         };
+        if self.external_since_us.is_some() {
+            // The body steps the mechanics (and calls `follow`).
+            return;
+        }
         let mut t = last;
         while t < now_us {
             let h = (now_us - t).min(SUBSTEP_US);
@@ -275,7 +327,7 @@ impl SimServo {
         if !self.powered {
             return 0.0;
         }
-        let adc = self.pot.adc(self.plant.angle_deg());
+        let adc = self.pot.adc(self.angle_deg_at(now_us));
         let current = self
             .fw
             .current_sample_due()

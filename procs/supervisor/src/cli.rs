@@ -65,8 +65,8 @@ pub struct RunArgs {
     #[arg(long, value_name = "FILE")]
     pub trace: Option<PathBuf>,
     /// Record the Foxglove channels (transforms of every link, joint targets, feedback, foot
-    /// targets, bus statistics, teleop commands, log lines, the URDF) to this MCAP file; an
-    /// existing file is replaced.
+    /// targets, bus statistics, teleop commands, log lines, the URDF; with simulated servos
+    /// also the simulator's truth and IMU) to this MCAP file; an existing file is replaced.
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
     /// Walk the demo square when the servos are simulated and `--demo` is not given: what
@@ -207,6 +207,19 @@ pub struct RunPlan {
 /// [`RunError`] for a bad instance, duration or demo entry, or a configuration that does
 /// not load.
 pub fn plan(args: &RunArgs) -> Result<RunPlan, RunError> {
+    plan_checked(args, &[])
+}
+
+/// [`plan`], refusing also what a process's own start-time check refuses
+/// ([`rt_config::ProcessCheck`]): such a configuration fails before anything is launched,
+/// with the key and the reason, instead of as a launch failure.
+///
+/// # Errors
+/// As [`plan`].
+pub fn plan_checked(
+    args: &RunArgs,
+    checks: &[rt_config::ProcessCheck],
+) -> Result<RunPlan, RunError> {
     let instance = shm_types::Instance::new(&args.instance)
         .map_err(|e| RunError::Usage(format!("--instance {}: {e}", args.instance)))?;
     let duration = match args.duration {
@@ -218,8 +231,8 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, RunError> {
             )))
         }
     };
-    let (mut config, source) =
-        rt_config::Config::resolve(args.config.as_deref()).map_err(RunError::Config)?;
+    let (mut config, source) = rt_config::Config::resolve_checked(args.config.as_deref(), checks)
+        .map_err(RunError::Config)?;
     if let Some(port) = &args.port {
         config.bus.port = Some(port.clone());
     }
@@ -297,7 +310,18 @@ fn write_private(path: &Path, text: &str) -> io::Result<()> {
 /// [`RunError`] when the set could not be started at all. A launch that starts but fails
 /// (a process not ready in time) is an `Ok(Outcome::LaunchFailed)`.
 pub fn run_main(args: &RunArgs) -> Result<Outcome, RunError> {
-    let plan = plan(args)?;
+    run_main_checked(args, &[])
+}
+
+/// [`run_main`] with the processes' start-time checks ([`plan_checked`]).
+///
+/// # Errors
+/// As [`run_main`].
+pub fn run_main_checked(
+    args: &RunArgs,
+    checks: &[rt_config::ProcessCheck],
+) -> Result<Outcome, RunError> {
+    let plan = plan_checked(args, checks)?;
     tracing::info!(
         config = %plan.source,
         instance = %plan.instance,
@@ -351,7 +375,13 @@ pub fn run_main(args: &RunArgs) -> Result<Outcome, RunError> {
 /// `hexapod run`: the exit code of the main job (0 after a requested stop, 1 when it could
 /// not start or the launch failed).
 pub fn run(args: RunArgs) -> ExitCode {
-    match run_main(&args) {
+    run_checked(args, &[])
+}
+
+/// [`run`] with the processes' start-time checks ([`plan_checked`]); what the `hexapod`
+/// binary runs.
+pub fn run_checked(args: RunArgs, checks: &[rt_config::ProcessCheck]) -> ExitCode {
+    match run_main_checked(&args, checks) {
         Ok(Outcome::Stopped) => ExitCode::SUCCESS,
         Ok(Outcome::LaunchFailed { name, reason }) => {
             eprintln!("hexapod run: launch failed: {name}: {reason}");
@@ -440,8 +470,11 @@ pub fn stop(args: StopArgs) -> ExitCode {
 
 /// The STATE column: the supervisor's state, but `degraded` for a running process whose
 /// heartbeat says degraded (e.g. the bus while a servo reports a protection trip).
+/// A process that missed three heartbeats is `stale`, whatever it said last.
 fn shown_state(p: &ProcessReport) -> &str {
-    if p.state == "running" && p.reported.as_deref() == Some("degraded") {
+    if p.stale {
+        "stale"
+    } else if p.state == "running" && p.reported.as_deref() == Some("degraded") {
         "degraded"
     } else {
         &p.state
@@ -473,6 +506,17 @@ pub fn status_table(s: &StatusReport) -> String {
             .collect::<Vec<_>>()
             .join(", ");
         let mut tail = rates;
+        if p.stale {
+            let silent = format!(
+                "stale: no heartbeat for {} (figures are old)",
+                fmt_opt(p.heartbeat_age_ms, 0, " ms")
+            );
+            tail = if tail.is_empty() {
+                silent
+            } else {
+                format!("{silent} · {tail}")
+            };
+        }
         if let Some(m) = &p.message {
             if !tail.is_empty() {
                 tail.push_str(" · ");
@@ -497,10 +541,19 @@ pub fn status_table(s: &StatusReport) -> String {
     }
     if let Some(b) = &s.bus {
         let faults: u64 = b.faults.values().sum();
+        let state = if b.stale {
+            format!(
+                "{} (stale: no statistics for {})",
+                b.state,
+                fmt_opt(b.age_ms, 0, " ms")
+            )
+        } else {
+            b.state.clone()
+        };
         let _ = writeln!(
             out,
             "bus: {} · {} cycles · cycle {:.2} ms (mean {:.2} ms, {}) · input-to-wire p50 {} p99 {} · faults {}",
-            b.state,
+            state,
             b.cycles,
             b.cycle_ms,
             b.cycle_mean_ms,
@@ -595,6 +648,15 @@ pub fn status_line(s: &StatusReport) -> String {
     let mut line = format!("[{:7.1} s] up {up}/{}", s.uptime_s, s.processes.len());
     if !down.is_empty() {
         let _ = write!(line, " (down: {})", down.join(", "));
+    }
+    let stale: Vec<&str> = s
+        .processes
+        .iter()
+        .filter(|p| p.stale)
+        .map(|p| p.name.as_str())
+        .collect();
+    if !stale.is_empty() {
+        let _ = write!(line, " (stale: {})", stale.join(", "));
     }
     match &s.motion {
         Some(m) => {
@@ -798,6 +860,32 @@ mod tests {
         assert_eq!(shown_state(bus), "stopping");
     }
 
+    #[test]
+    fn a_process_three_beats_late_and_old_bus_figures_are_shown_stale() {
+        assert!(!crate::control::is_stale(Some(250.0)));
+        assert!(crate::control::is_stale(Some(301.0)));
+        assert!(!crate::control::is_stale(None));
+        let mut r = report();
+        r.processes[0].stale = true;
+        r.processes[0].heartbeat_age_ms = Some(450.0);
+        let b = r.bus.as_mut().unwrap();
+        b.stale = true;
+        b.age_ms = Some(460.0);
+        let t = status_table(&r);
+        let bus_row = t.lines().nth(2).unwrap();
+        assert!(
+            bus_row.contains("stale") && !bus_row.contains("running"),
+            "{bus_row}"
+        );
+        assert!(bus_row.contains("no heartbeat for 450 ms"), "{bus_row}");
+        assert!(
+            t.contains("bus: running (stale: no statistics for 460 ms)"),
+            "{t}"
+        );
+        let json = serde_json::to_string(&r).unwrap();
+        assert!(json.contains("\"stale\":true"), "{json}");
+    }
+
     fn report() -> StatusReport {
         let row = |name: &str, state: &str, restarts| ProcessReport {
             name: name.into(),
@@ -806,6 +894,7 @@ mod tests {
             restarts,
             uptime_s: Some(3.0),
             heartbeat_age_ms: Some(20.0),
+            stale: false,
             heartbeat_hz: Some(10.0),
             reported: Some("ready".into()),
             rates: [("joint_targets".to_owned(), 100.0)].into(),
@@ -828,6 +917,7 @@ mod tests {
                 cycle_mean_ms: 9.40,
                 cycle_hz: Some(106.0),
                 age_ms: Some(3.0),
+                stale: false,
                 latency_p50_ms: Some(12.3),
                 latency_p99_ms: Some(15.1),
                 faults: [("timeouts".to_owned(), 2), ("clamps".to_owned(), 0)].into(),

@@ -160,6 +160,11 @@ pub struct ProcessReport {
     pub uptime_s: Option<f64>,
     /// Time since its last heartbeat, ms.
     pub heartbeat_age_ms: Option<f64>,
+    /// Three heartbeats or more missed ([`STALE_AFTER`]): the process is stopped, hung or
+    /// starved, and what the table shows of it is old. The supervisor acts later, at
+    /// `launch.heartbeat_timeout_ms`.
+    #[serde(default)]
+    pub stale: bool,
     /// Heartbeat rate, Hz.
     pub heartbeat_hz: Option<f64>,
     /// State the process last reported in its heartbeat.
@@ -180,6 +185,17 @@ pub struct ProcessReport {
     pub message: Option<String>,
 }
 
+/// A process whose last heartbeat is older than this (three heartbeat periods) is shown
+/// stale, and so are bus statistics this old (issue 25: a bus stopped by SIGSTOP showed
+/// `running` with its last figures until the heartbeat timeout killed it).
+pub const STALE_AFTER: std::time::Duration =
+    std::time::Duration::from_nanos(3 * shm_types::ipc::HEARTBEAT_PERIOD_NS);
+
+/// Whether something last heard of `age_ms` ago is stale ([`STALE_AFTER`]).
+pub fn is_stale(age_ms: Option<f64>) -> bool {
+    age_ms.is_some_and(|a| a > STALE_AFTER.as_secs_f64() * 1e3)
+}
+
 /// Bus statistics as shown in the status.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BusReport {
@@ -196,6 +212,10 @@ pub struct BusReport {
     pub cycle_hz: Option<f64>,
     /// Age of the newest statistics, ms.
     pub age_ms: Option<f64>,
+    /// No statistics for [`STALE_AFTER`] or longer (the bus publishes them every cycle):
+    /// the figures above are old.
+    #[serde(default)]
+    pub stale: bool,
     /// Input-to-wire latency, median, ms.
     pub latency_p50_ms: Option<f64>,
     /// Input-to-wire latency, 99th percentile, ms.

@@ -736,6 +736,18 @@ impl Engine {
 
     /// The child `pid` exited (reaped by the shell).
     pub fn on_exit(&mut self, pid: u32, exit: Exit, now: Instant) {
+        self.on_exit_with_reason(pid, exit, None, now);
+    }
+
+    /// As [`Engine::on_exit`], with the reason the process gave for its failure (its last
+    /// error), which every message about the exit then carries: `exit status 1: <reason>`.
+    pub fn on_exit_with_reason(
+        &mut self,
+        pid: u32,
+        exit: Exit,
+        reason: Option<&str>,
+        now: Instant,
+    ) {
         let Some((i, role)) = self.locate(|x| x.pid == Some(pid)) else {
             self.unknown_events += 1;
             return;
@@ -744,7 +756,11 @@ impl Engine {
             return;
         };
         self.entries[i].last_exit = Some(exit);
-        self.instance_gone(i, role, inst, Some(exit), exit.to_string(), now);
+        let text = match reason {
+            Some(r) => format!("{exit}: {r}"),
+            None => exit.to_string(),
+        };
+        self.instance_gone(i, role, inst, Some(exit), text, now);
     }
 
     /// A heartbeat from `pid` arrived.

@@ -122,4 +122,4 @@ pub mod shell;
 pub mod spec;
 pub mod telemetry;
 
-pub use cli::{run, status, stop, swap, RunArgs, StatusArgs, StopArgs, SwapArgs};
+pub use cli::{run, run_checked, status, stop, swap, RunArgs, StatusArgs, StopArgs, SwapArgs};

@@ -226,6 +226,8 @@ pub struct Supervisor {
     tx: Sender<Event>,
     rx: Receiver<Event>,
     children: HashMap<u32, Child>,
+    /// Where children leave the reason they failed (`hexapod_node::supervised::ENV_EXIT_DIR`).
+    exit_dir: PathBuf,
     control: ControlServer,
     /// Kept for its `Drop`, which closes the signal iterator and joins its thread.
     _signals: Option<SignalThread>,
@@ -262,6 +264,8 @@ impl Supervisor {
         if let Some(dir) = control_path.parent() {
             paths::ensure_private_dir(dir).map_err(SupervisorError::Path)?;
         }
+        let exit_dir = control_path.with_extension("exit");
+        paths::ensure_private_dir(&exit_dir).map_err(SupervisorError::Path)?;
         let (tx, rx) = mpsc::channel();
         let control = ControlServer::bind(control_path, tx.clone())?;
         let signals = if opts.handle_signals {
@@ -277,6 +281,7 @@ impl Supervisor {
             tx,
             rx,
             children: HashMap::new(),
+            exit_dir,
             control,
             _signals: signals,
             started: Instant::now(),
@@ -504,7 +509,8 @@ impl Supervisor {
             .process_group(0)
             .env(ENV_SUPERVISOR_PID, std::process::id().to_string())
             .env(ENV_PROCESS, name)
-            .env(ENV_INSTANCE, &self.opts.instance);
+            .env(ENV_INSTANCE, &self.opts.instance)
+            .env(hexapod_node::supervised::ENV_EXIT_DIR, &self.exit_dir);
         match replaces {
             Some(pid) => cmd.env(ENV_SWAP_FROM, pid.to_string()),
             None => cmd.env_remove(ENV_SWAP_FROM),
@@ -562,7 +568,9 @@ impl Supervisor {
         }
         for (pid, exit) in exited {
             self.children.remove(&pid);
-            self.engine.on_exit(pid, exit, now);
+            let reason = hexapod_node::supervised::take_exit_reason(&self.exit_dir, pid);
+            self.engine
+                .on_exit_with_reason(pid, exit, reason.as_deref(), now);
         }
     }
 
@@ -648,6 +656,7 @@ impl Supervisor {
                 restarts: s.restarts,
                 uptime_s: s.uptime.map(|d| d.as_secs_f64()),
                 heartbeat_age_ms: s.heartbeat_age.map(|d| d.as_secs_f64() * 1e3),
+                stale: s.pid.is_some() && s.heartbeat_age.is_some_and(|d| d > control::STALE_AFTER),
                 heartbeat_hz: s.heartbeat_hz,
                 reported: s.reported.map(|r| r.as_str().to_owned()),
                 last_exit: s.last_exit.map(|e| e.to_string()),
@@ -675,6 +684,8 @@ impl Supervisor {
 impl Drop for Supervisor {
     /// Safety net for an early exit (a panic): no child outlives its supervisor object.
     fn drop(&mut self) {
+        // Reasons of children that never exited while we watched are of no use to anyone.
+        let _ = std::fs::remove_dir_all(&self.exit_dir);
         if self.children.is_empty() {
             return;
         }

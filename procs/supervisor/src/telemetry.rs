@@ -472,6 +472,9 @@ impl Telemetry for IceoryxTelemetry {
 
     fn bus(&self) -> Option<BusReport> {
         let s = self.last_bus?;
+        let bus_age_ms = self
+            .last_bus_at
+            .map(|t| Instant::now().saturating_duration_since(t).as_secs_f64() * 1e3);
         let mut lat: Vec<u32> = self.latency_us.iter().map(|&(_, v)| v).collect();
         let p50 = percentile(&mut lat, 0.50).map(|us| f64::from(us) * 1e-3);
         let p99 = percentile(&mut lat, 0.99).map(|us| f64::from(us) * 1e-3);
@@ -511,9 +514,8 @@ impl Telemetry for IceoryxTelemetry {
             latency_p50_ms: p50,
             latency_p99_ms: p99,
             faults,
-            age_ms: self
-                .last_bus_at
-                .map(|t| Instant::now().saturating_duration_since(t).as_secs_f64() * 1e3),
+            age_ms: bus_age_ms,
+            stale: crate::control::is_stale(bus_age_ms),
         })
     }
 

@@ -14,7 +14,9 @@
 //!   token-bucket flood limit, the `hello` token handshake, and a counter for every kind of
 //!   rejected line. No socket, no clock.
 //! - [`server`]: the TCP shell around sessions. One controlling client; a second one is
-//!   refused (or takes over when configured). `SO_REUSEPORT`, so a new teleop instance can
+//!   refused (or takes over when configured), except that a client which has not driven yet
+//!   (no correct hello, no accepted command) is replaced by the next (notice `replaced`), so
+//!   silent connections cannot hold the slot. `SO_REUSEPORT`, so a new teleop instance can
 //!   listen on the same port before the old one stops: the port survives a hot swap.
 //! - [`port_claim`]: the port belongs to one instance (two process sets configured with one
 //!   port are refused, not split); its own successor in a hot swap shares it.

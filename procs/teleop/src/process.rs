@@ -193,6 +193,7 @@ pub fn run(args: TeleopArgs) -> Result<(), NodeError> {
         rejected = c.lines.rejected(),
         sessions = c.sessions,
         refused = c.refused,
+        displaced = c.displaced,
         timeouts = c.timeouts,
         "teleop stopped"
     );

@@ -5,6 +5,8 @@
 //! One thread, non-blocking sockets and `poll(2)`: the server sleeps in the kernel until a
 //! client sends, a client connects or the next status line is due. One client controls the
 //! robot at a time; another is refused with a notice line, or takes over when configured so.
+//! A client that has not driven yet (a correct hello with a token, an accepted command
+//! without) holds the slot only until the next one connects (notice `replaced`).
 //!
 //! The listening socket sets `SO_REUSEPORT`, so a second teleop instance can bind the same
 //! port while the first still runs: during a hot swap the port never stops listening, and a
@@ -78,6 +80,10 @@ pub struct ServerCounters {
     pub sessions: u64,
     /// Connections refused because another client controls the robot.
     pub refused: u64,
+    /// Controlling clients replaced by a newcomer before they had sent a correct hello (with
+    /// a token) or an accepted command (without): a connection that says nothing cannot keep
+    /// the one slot from a real client (issue 25).
+    pub displaced: u64,
     /// Controlling clients replaced by a newcomer (take-over mode).
     pub takeovers: u64,
     /// Clients dropped for saying nothing in time, or going silent.
@@ -101,6 +107,21 @@ struct Client {
     connected_ns: u64,
     last_line_ns: u64,
     next_status_ns: u64,
+}
+
+impl Client {
+    /// Whether this client has shown it is one: a correct hello where a token is required
+    /// (`token`), else an accepted command. Until then a newcomer replaces it, so that
+    /// connections that say nothing (or only garbage) cannot hold the one slot: a server
+    /// with one client at a time is otherwise starved by one silent connection after the
+    /// other, each for the hello timeout.
+    fn proven(&self, token: bool) -> bool {
+        if token {
+            self.session.authenticated()
+        } else {
+            self.session.counters().accepted > 0
+        }
+    }
 }
 
 /// The teleop TCP server.
@@ -311,6 +332,15 @@ impl Server {
                 continue;
             }
             let _ = stream.set_nodelay(true);
+            let token = self.settings.token.is_some();
+            if self.client.as_ref().is_some_and(|c| !c.proven(token)) {
+                self.counters.displaced += 1;
+                tracing::info!(%peer, "teleop client replaced a client that had not driven yet");
+                self.disconnect(
+                    "replaced",
+                    "another client connected before this one had driven",
+                );
+            }
             if self.client.is_some() && !self.settings.takeover {
                 self.counters.refused += 1;
                 refuse(stream, "another client controls the robot");

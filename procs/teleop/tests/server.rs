@@ -262,22 +262,59 @@ fn a_second_client_is_refused_and_a_silent_one_is_dropped() {
     let server = Running::start(|_| {});
     // A client that connects and says nothing holds the robot only for the hello timeout.
     let mut silent = Client::connect(server.addr);
-    let mut second = Client::connect(server.addr);
-    let refused = second.next_reply();
-    assert_eq!(refused["notice"], "refused");
-    assert!(second.closed());
     let notice = silent.next_reply();
     assert_eq!(notice["notice"], "timeout");
     assert!(silent.closed());
-    // Then a real client drives.
+    // A client that drives keeps it: a second one is refused.
     let mut c = Client::connect(server.addr);
     c.send(&command(1, 0.02));
     assert_eq!(recv_seq(&server.commands), 1);
     c.wait_ack(1);
+    let mut second = Client::connect(server.addr);
+    let refused = second.next_reply();
+    assert_eq!(refused["notice"], "refused");
+    assert!(second.closed());
     drop(c);
     let counters = server.stop();
     assert_eq!(counters.refused, 1);
     assert_eq!(counters.timeouts, 1);
+}
+
+/// Issue 25: one silent connection after the other held the one slot, each for the hello
+/// timeout, and refused the real client meanwhile. A newcomer now replaces a client that has
+/// not driven yet.
+#[test]
+fn silent_connections_cannot_keep_a_real_client_out() {
+    for token in [None, Some("correct horse battery")] {
+        let server = Running::start(|s| {
+            s.hello_timeout = Duration::from_secs(5);
+            s.token = token.map(str::to_owned);
+        });
+        let mut silent: Vec<Client> = (0..5).map(|_| Client::connect(server.addr)).collect();
+        thread::sleep(Duration::from_millis(50));
+        let t0 = Instant::now();
+        let mut real = Client::connect(server.addr);
+        if let Some(t) = token {
+            real.send(&protocol::hello_line(t));
+        }
+        real.send(&command(1, 0.02));
+        assert_eq!(recv_seq(&server.commands), 1);
+        real.wait_ack(1);
+        let took = t0.elapsed();
+        assert!(took < Duration::from_secs(2), "{took:?}");
+        // Each silent one was told why it lost the slot.
+        for s in silent.iter_mut() {
+            assert_eq!(s.next_reply()["notice"], "replaced");
+        }
+        // A silent newcomer cannot replace a client that drives.
+        let mut late = Client::connect(server.addr);
+        assert_eq!(late.next_reply()["notice"], "refused");
+        drop(real);
+        let counters = server.stop();
+        eprintln!("token {token:?}: the real client drove {took:?} after 5 silent connections");
+        assert_eq!(counters.displaced, 5, "{counters:?}");
+        assert_eq!(counters.refused, 1, "{counters:?}");
+    }
 }
 
 #[test]

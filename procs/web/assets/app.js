@@ -3,8 +3,10 @@
 // robot through the web process's teleop connection.
 //
 // Messages from the server (see procs/web/src/view.rs and server.rs):
-//   hello   limits, gaits, body size, the path walked so far
-//   state   legs (commanded, measured), foot targets, support polygon, pose, plot samples
+//   hello   limits, gaits, body size, the path walked so far (odometry, and the true one)
+//   state   legs (commanded, measured), foot targets, support polygon, pose, plot samples,
+//           and in simulation the truth: the robot is then drawn at its true pose, with the
+//           contact forces (arrows, 1 cm per N) and the true path beside the odometry's
 //   procs   the supervisor's process table
 //   teleop  connection changes and every line teleop sent back
 //   log     process events
@@ -23,6 +25,7 @@ const app = {
   connected: false,
   driving: false,
   path: [],
+  truthPath: [],
   errors: [],
 };
 window.hexapod = app;
@@ -128,7 +131,12 @@ function polyline(ctx, project, points, close) {
 function drawGround(ctx, project, centre) {
   const step = 0.1, n = 12;
   const cx = Math.round(centre[0] / step) * step, cy = Math.round(centre[1] / step) * step;
-  ctx.strokeStyle = "#262c35";
+  // The ground plane (z = 0), then its grid.
+  const e = n * step;
+  polyline(ctx, project, [[cx - e, cy - e, 0], [cx + e, cy - e, 0], [cx + e, cy + e, 0], [cx - e, cy + e, 0]], true);
+  ctx.fillStyle = "#1d2229";
+  ctx.fill();
+  ctx.strokeStyle = "#2b323c";
   ctx.lineWidth = 1;
   for (let i = -n; i <= n; i++) {
     polyline(ctx, project, [[cx + i * step, cy - n * step, 0], [cx + i * step, cy + n * step, 0]]);
@@ -167,7 +175,8 @@ function drawView() {
   ctx.fillRect(0, 0, canvas.width, canvas.height);
   const s = app.state;
   if (s && $("follow").checked) {
-    camera.target = [s.pose.x, s.pose.y, 0.05];
+    const at = s.truth ? s.truth.position : [s.pose.x, s.pose.y];
+    camera.target = [at[0], at[1], 0.05];
   }
   const project = projector(canvas);
   drawGround(ctx, project, camera.target);
@@ -176,6 +185,13 @@ function drawView() {
     ctx.strokeStyle = "#8a93a0";
     ctx.lineWidth = 1.5 * dpr;
     polyline(ctx, project, app.path.map(([x, y]) => [x, y, 0]));
+    ctx.stroke();
+  }
+  // True path (simulation only).
+  if (app.truthPath.length > 1) {
+    ctx.strokeStyle = "#38d9a9";
+    ctx.lineWidth = 1.5 * dpr;
+    polyline(ctx, project, app.truthPath.map(([x, y]) => [x, y, 0]));
     ctx.stroke();
   }
   if (!s) return;
@@ -209,6 +225,7 @@ function drawView() {
   ctx.stroke();
   drawLegs(ctx, project, s.meas, "#ff9b3dcc", 2, dpr);
   drawLegs(ctx, project, s.cmd, "#e8edf2", 3.5, dpr);
+  if (s.truth) drawForces(ctx, project, s.truth, dpr);
   // Foot targets: green in stance, amber in swing.
   s.targets.forEach((t, leg) => {
     const p = project(t);
@@ -219,6 +236,29 @@ function drawView() {
     ctx.lineWidth = 2 * dpr;
     ctx.stroke();
   });
+}
+
+// Contact forces: an arrow from each touching foot along the ground's force on it (red
+// while the body itself touches the ground).
+function drawForces(ctx, project, truth, dpr) {
+  const colour = truth.body_contact ? "#ff5555" : "#e05cff";
+  ctx.strokeStyle = colour;
+  ctx.fillStyle = colour;
+  ctx.lineWidth = 2.5 * dpr;
+  for (const [tail, head] of truth.forces) {
+    const a = project(tail), b = project(head);
+    if (!a || !b) continue;
+    ctx.beginPath(); ctx.moveTo(a[0], a[1]); ctx.lineTo(b[0], b[1]); ctx.stroke();
+    const dx = b[0] - a[0], dy = b[1] - a[1], l = Math.hypot(dx, dy);
+    if (l < 1) continue;
+    const ux = dx / l, uy = dy / l, h = Math.min(9 * dpr, 0.5 * l), w = 0.5 * h;
+    ctx.beginPath();
+    ctx.moveTo(b[0], b[1]);
+    ctx.lineTo(b[0] - h * ux - w * uy, b[1] - h * uy + w * ux);
+    ctx.lineTo(b[0] - h * ux + w * uy, b[1] - h * uy - w * ux);
+    ctx.closePath();
+    ctx.fill();
+  }
 }
 
 // ---------------------------------------------------------------------------------------
@@ -237,6 +277,7 @@ const plots = {
   cycle: { canvas: "plot-cycle", series: [new Series("#79c0ff")] },
   latency: { canvas: "plot-latency", series: [new Series("#d2a8ff")] },
   current: { canvas: "plot-current", series: LEG_COLOURS.map((c) => new Series(c)) },
+  load: { canvas: "plot-load", series: LEG_COLOURS.map((c) => new Series(c)) },
 };
 
 function drawPlot(plot, now) {
@@ -284,6 +325,7 @@ function addSamples(s) {
     let sum = 0;
     for (let j = 0; j < 5; j++) sum += Math.abs(s.current_a[leg * 5 + j] || 0);
     plots.current.series[leg].push(s.t, sum);
+    if (s.truth) plots.load.series[leg].push(s.t, s.truth.load_n[leg]);
   }
 }
 
@@ -294,7 +336,20 @@ function showState(s) {
   const speed = Math.hypot(s.velocity[0], s.velocity[1]);
   $("motion").textContent =
     `${s.gait} · ${speed.toFixed(3)} m/s (vx ${s.velocity[0].toFixed(3)} vy ${s.velocity[1].toFixed(3)}) · ` +
-    `turn ${s.velocity[2].toFixed(2)} rad/s · x ${s.pose.x.toFixed(2)} y ${s.pose.y.toFixed(2)} m`;
+    `turn ${s.velocity[2].toFixed(2)} rad/s · x ${s.pose.x.toFixed(2)} y ${s.pose.y.toFixed(2)} m` +
+    (s.truth ? ` · true x ${s.truth.position[0].toFixed(2)} y ${s.truth.position[1].toFixed(2)} z ${s.truth.position[2].toFixed(3)} m` : "");
+  const sim = $("sim");
+  if (s.truth) {
+    const t = s.truth;
+    const weight = t.load_n.reduce((a, b) => a + b, 0);
+    sim.textContent = `sim ${t.sim_time.toFixed(1)} s · ${weight.toFixed(1)} N on the feet` +
+      (t.body_contact ? " · body on the ground" : "") + (t.divergence ? ` · diverged (${t.divergence})` : "");
+    sim.className = "badge " + (t.divergence ? "bad" : t.body_contact ? "warn" : "ok");
+  } else {
+    sim.textContent = ""; sim.className = "";
+  }
+  $("load-card").hidden = !s.truth;
+  $("legend-truth").hidden = !s.truth;
   const faults = s.faults.reduce((a, b) => a + b, 0);
   const bus = $("bus");
   const last = plots.cycle.series[0].points.at(-1);
@@ -310,11 +365,13 @@ function showProcs(msg) {
   for (const p of msg.status.processes) {
     const row = document.createElement("tr");
     const rates = Object.entries(p.rates || {}).map(([k, v]) => `${k} ${v.toFixed(0)} Hz`).join(", ");
-    const cells = [p.name, p.pid ?? "-", p.state, p.restarts, p.uptime_s != null ? p.uptime_s.toFixed(0) + " s" : "-", p.errors ?? "-", rates];
+    // Three missed heartbeats: the supervisor's state is old news (issue 25).
+    const state = p.stale ? "stale" : p.state;
+    const cells = [p.name, p.pid ?? "-", state, p.restarts, p.uptime_s != null ? p.uptime_s.toFixed(0) + " s" : "-", p.errors ?? "-", rates];
     cells.forEach((c, i) => {
       const td = document.createElement("td");
       td.textContent = String(c);
-      if (i === 2) td.className = "state-" + p.state;
+      if (i === 2) td.className = "state-" + state;
       row.appendChild(td);
     });
     body.appendChild(row);
@@ -448,6 +505,7 @@ function send(msg) {
 function onHello(h) {
   app.hello = h;
   app.path = h.path.slice();
+  app.truthPath = (h.truth_path || []).slice();
   const L = h.limits;
   command.height = L.standing_height;
   $("height").value = (L.standing_height - L.min_height) / (L.max_height - L.min_height);
@@ -486,6 +544,8 @@ function connect() {
         app.state = msg; app.frames++;
         for (const p of msg.path_add) app.path.push(p);
         if (app.path.length > 20000) app.path.splice(0, app.path.length - 20000);
+        for (const p of msg.truth_path_add) app.truthPath.push(p);
+        if (app.truthPath.length > 20000) app.truthPath.splice(0, app.truthPath.length - 20000);
         addSamples(msg);
         showState(msg);
         break;

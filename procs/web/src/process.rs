@@ -20,12 +20,14 @@ use hexapod_node::{Flow, NodeArgs, NodeError, Process};
 use iceoryx2::port::subscriber::Subscriber;
 use shm_types::ipc::{self, Ipc};
 use shm_types::{
-    BusStats, FootTargets, JointTargets, LogLevel, LogLine, Message, ProcessKind, ServoFeedback,
-    TeleopCommand,
+    BusStats, FootTargets, Imu, JointTargets, LogLevel, LogLine, Message, ProcessKind,
+    ServoFeedback, SimTruth, TeleopCommand,
 };
 use tokio::sync::{broadcast, watch};
 
+use crate::observe::Observer;
 use crate::procs::{self, Poller, ProcessWatch};
+use crate::serve::Gate;
 use crate::server::{self, Shared};
 use crate::telemetry::Telemetry;
 use crate::view::{Hello, Limits, View};
@@ -154,10 +156,37 @@ pub fn page_url(addr: SocketAddr, token: Option<&str>) -> String {
     }
 }
 
+/// Why a server could not listen: the address, the key that sets its port, the OS's reason.
+fn listen_error(addr: SocketAddr, key: &str, e: std::io::Error) -> String {
+    if e.kind() == std::io::ErrorKind::AddrInUse {
+        format!(
+            "cannot listen on {addr}: port {} is in use (another instance or program; set {key})",
+            addr.port()
+        )
+    } else {
+        format!("cannot listen on {addr}: {e}")
+    }
+}
+
 fn wall_clock_ns() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
+
+/// The web process's start-time check as a [`rt_config::ProcessCheck`]: builds the [`View`]
+/// that [`run`] builds at its start (the robot's geometry) and names the leg it refuses.
+/// (Its ports are checked by rt-config's own validation: a clash between the set's servers
+/// is a configuration error there.)
+pub fn check_config(cfg: &rt_config::Config) -> Vec<rt_config::Issue> {
+    match View::new(cfg, 0) {
+        Ok(_) => Vec::new(),
+        Err(e) => vec![rt_config::Issue {
+            key: format!("robot.legs[{}]", usize::from(e.leg.number()) - 1),
+            reason: format!("web refuses the geometry: {e}"),
+            location: None,
+        }],
+    }
 }
 
 /// Runs the web process until SIGTERM/SIGINT or `--duration`.
@@ -170,7 +199,7 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
     let instance = *p.instance();
     let mono0 = ipc::monotonic_ns();
     let wall0 = wall_clock_ns();
-    let mut view = View::new(&cfg, mono0).map_err(|e| NodeError::setup("geometry", e))?;
+    let view = View::new(&cfg, mono0).map_err(|e| NodeError::setup("geometry", e))?;
 
     let ctx = foxglove::Context::new();
     let mut telemetry = Telemetry::new(&ctx, &cfg, view.body(), wall0, mono0)
@@ -194,7 +223,10 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
         .build()
         .map_err(|e| NodeError::setup("tokio runtime", e))?;
 
-    let foxglove_server = if cfg.foxglove.enabled {
+    // The Foxglove SDK's server listens on a loopback port of its own; the configured port is
+    // the web process's front (crate::serve::front_foxglove), which bounds the connections.
+    let fox_gate = Gate::new(cfg.foxglove.max_clients, cfg.foxglove.max_clients);
+    let (foxglove_server, foxglove_port) = if cfg.foxglove.enabled {
         let listener = Arc::new(UrdfOnSubscribe {
             channel: telemetry.robot_description_channel(),
             message: Telemetry::robot_description_json(telemetry.urdf()),
@@ -202,21 +234,39 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
         let server = ctx
             .websocket_server()
             .name(format!("hexapod {instance}"))
-            .bind(cfg.foxglove.listen.to_string(), cfg.foxglove.port)
+            .bind(Ipv4Addr::LOCALHOST.to_string(), 0)
             .tokio_runtime(runtime.handle())
             .listener(listener);
-        Some(
-            runtime
-                .block_on(server.start())
-                .map_err(|e| NodeError::setup("Foxglove WebSocket server", e))?,
-        )
+        let server = runtime
+            .block_on(server.start())
+            .map_err(|e| NodeError::setup("Foxglove WebSocket server", e))?;
+        let backend = SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), server.port());
+        let front_addr = SocketAddr::new(cfg.foxglove.listen, cfg.foxglove.port);
+        let front = runtime
+            .block_on(tokio::net::TcpListener::bind(front_addr))
+            .map_err(|e| {
+                NodeError::setup(
+                    "Foxglove port",
+                    listen_error(front_addr, "foxglove.port", e),
+                )
+            })?;
+        let port = front
+            .local_addr()
+            .map_err(|e| NodeError::setup("Foxglove port", e))?
+            .port();
+        runtime.spawn(crate::serve::front_foxglove(
+            front,
+            backend,
+            fox_gate.clone(),
+            Duration::from_millis(u64::from(cfg.foxglove.handshake_timeout_ms)),
+        ));
+        (Some(server), Some(port))
     } else {
-        None
+        (None, None)
     };
-    let foxglove_port = foxglove_server.as_ref().map(|s| s.port());
 
     let limits = Limits::from_config(&cfg);
-    let make_hello = |path: &[[f64; 2]]| -> Arc<str> {
+    let make_hello = |view: &View| -> Arc<str> {
         let hello = Hello {
             kind: "hello",
             instance: instance.to_string(),
@@ -224,7 +274,8 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
             gaits: shm_types::Gait::ALL.iter().map(|g| g.name()).collect(),
             default_gait: cfg.gait.default_gait.name().to_owned(),
             body_size_m: [cfg.robot.body_length_m, cfg.robot.body_width_m],
-            path: path.to_vec(),
+            path: view.path().to_vec(),
+            truth_path: view.truth_path().to_vec(),
             foxglove_port,
             recording: recording.as_ref().map(|(_, f)| f.display().to_string()),
         };
@@ -235,7 +286,7 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
     let (procs_tx, procs_rx) =
         watch::channel::<Arc<str>>(procs::procs_message(Err("asking the supervisor")).into());
     let shared = Arc::new(Shared {
-        hello: Mutex::new(make_hello(view.path())),
+        hello: Mutex::new(make_hello(&view)),
         frames: frames_tx.clone(),
         procs: procs_rx,
         events: events_tx.clone(),
@@ -244,20 +295,23 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
         teleop_token: cfg.teleop.token.clone(),
         urdf: telemetry.urdf().to_owned(),
         counters: server::Counters::default(),
+        ws_idle_timeout: Duration::from_millis(u64::from(cfg.web.ws_idle_timeout_ms)),
+        gate: Gate::new(cfg.web.max_connections, cfg.web.max_connections_per_peer),
     });
     let addr = cfg.web.socket_addr();
     let listener = runtime
         .block_on(tokio::net::TcpListener::bind(addr))
-        .map_err(|e| NodeError::setup("page server address", e))?;
+        .map_err(|e| NodeError::setup("page server", listen_error(addr, "web.port", e)))?;
     let bound = listener
         .local_addr()
-        .map_err(|e| NodeError::setup("page server address", e))?;
+        .map_err(|e| NodeError::setup("page server", e))?;
     let app = server::router(shared.clone());
-    runtime.spawn(async move {
-        if let Err(e) = axum::serve(listener, app).await {
-            tracing::error!(error = %e, "page server stopped");
-        }
-    });
+    runtime.spawn(crate::serve::serve_pages(
+        listener,
+        app,
+        shared.gate.clone(),
+        Duration::from_millis(u64::from(cfg.web.header_timeout_ms)),
+    ));
     let url = page_url(bound, cfg.web.token.as_deref());
     tracing::info!(url = %url, foxglove_port = ?foxglove_port, "web view listening");
     match foxglove_port {
@@ -301,6 +355,10 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
     let mut joints = Topic::<JointTargets>::open(&p)?;
     let mut feedback = Topic::<ServoFeedback>::open(&p)?;
     let mut bus = Topic::<BusStats>::open(&p)?;
+    // The simulator's truth and IMU: nothing publishes them on the robot (none arrive).
+    let mut truth = Topic::<SimTruth>::open(&p)?;
+    let mut imu = Topic::<Imu>::open(&p)?;
+    let mut obs = Observer::new(view, telemetry);
     // Every process's log lines (many publishers, so no one sequence to check for gaps).
     let logs = p.subscriber::<LogLine>()?;
 
@@ -308,68 +366,27 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
     let mut next_frame = mono0;
     let mut next_hello = mono0 + HELLO_PERIOD_NS;
     let mut receive_errors = 0u64;
-    let mut bad_samples = 0u64;
-    let mut last_faults = 0u64;
-    let mut last_input_ns = 0u64;
     p.run_periodic(OBSERVE_PERIOD, |now, health| {
-        receive_errors += commands.drain(|c| {
-            if c.is_finite() {
-                view.on_command(c);
-                telemetry.on_command(c);
-                last_input_ns = c.stamp.input_time_ns;
-            } else {
-                bad_samples += 1;
-            }
-        });
-        receive_errors += feet.drain(|f| {
-            if f.is_finite() {
-                view.on_feet(f);
-                let support = crate::scene::support_polygon(f, &view.pose());
-                telemetry.on_feet(f, &support, view.path());
-            } else {
-                bad_samples += 1;
-            }
-        });
-        receive_errors += joints.drain(|j| {
-            if j.is_finite() {
-                view.on_joints(j);
-                telemetry.on_joints(j, &view.pose());
-            } else {
-                bad_samples += 1;
-            }
-        });
-        receive_errors += feedback.drain(|f| {
-            view.on_feedback(f);
-            telemetry.on_feedback(f, &view.measured());
-        });
+        receive_errors += commands.drain(|c| obs.on_command(c));
+        receive_errors += feet.drain(|f| obs.on_feet(f));
+        receive_errors += joints.drain(|j| obs.on_joints(j));
+        receive_errors += feedback.drain(|f| obs.on_feedback(f));
         receive_errors += drain_logs(&logs, |l| {
             let name = l.kind().map_or("?", |k| k.name());
-            telemetry.log_line(l.stamp.publish_time_ns, log_level(l), name, l);
+            obs.telemetry_mut()
+                .log_line(l.stamp.publish_time_ns, log_level(l), name, l);
         });
-        receive_errors += bus.drain(|b| {
-            view.on_bus(b);
-            telemetry.on_bus(b);
-            let faults = b.crc_errors + b.timeouts + b.rule_violations + b.collisions;
-            if faults > last_faults {
-                telemetry.log(
-                    b.stamp.publish_time_ns,
-                    Level::Warning,
-                    "bus",
-                    format!(
-                        "bus faults: {} CRC errors, {} timeouts, {} rule violations, {} collisions",
-                        b.crc_errors, b.timeouts, b.rule_violations, b.collisions
-                    ),
-                );
-            }
-            last_faults = faults;
-        });
+        receive_errors += bus.drain(|b| obs.on_bus(b));
+        receive_errors += truth.drain(|t| obs.on_truth(t));
+        receive_errors += imu.drain(|i| obs.on_imu(i));
         while let Ok(e) = proc_events.try_recv() {
             let level = if e.warning {
                 Level::Warning
             } else {
                 Level::Info
             };
-            telemetry.log(now, level, "supervisor", e.text.clone());
+            obs.telemetry_mut()
+                .log(now, level, "supervisor", e.text.clone());
             let msg = serde_json::json!({
                 "type": "log",
                 "level": if e.warning { "warning" } else { "info" },
@@ -380,7 +397,7 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
         if now >= next_frame {
             next_frame = now + frame_period_ns;
             // Taken even when no page watches, so the deltas do not pile up.
-            let frame = view.frame(now);
+            let frame = obs.view_mut().frame(now);
             if frames_tx.receiver_count() > 0 {
                 if let Ok(text) = serde_json::to_string(&frame) {
                     let _ = frames_tx.send(text.into());
@@ -390,11 +407,14 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
         if now >= next_hello {
             next_hello = now + HELLO_PERIOD_NS;
             if let Ok(mut h) = shared.hello.lock() {
-                *h = make_hello(view.path());
+                *h = make_hello(obs.view());
             }
         }
-        health.errors = receive_errors + bad_samples + shared.counters.errors();
-        health.input_time_ns = last_input_ns;
+        health.errors = receive_errors
+            + obs.bad_samples()
+            + shared.counters.errors()
+            + shared.gate.counters.bad_upgrades.load(Ordering::Relaxed);
+        health.input_time_ns = obs.last_input_ns();
         Flow::Continue
     })?;
     if let Some(server) = foxglove_server {
@@ -409,6 +429,20 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
         }
     }
     runtime.shutdown_timeout(Duration::from_millis(500));
+    for (server, g) in [("pages", &shared.gate), ("foxglove", &fox_gate)] {
+        let n = &g.counters;
+        tracing::info!(
+            server,
+            admitted = n.admitted.load(Ordering::Relaxed),
+            refused_total = n.refused_total.load(Ordering::Relaxed),
+            refused_peer = n.refused_peer.load(Ordering::Relaxed),
+            header_timeouts = n.header_timeouts.load(Ordering::Relaxed),
+            idle_closed = n.idle_closed.load(Ordering::Relaxed),
+            bad_upgrades = n.bad_upgrades.load(Ordering::Relaxed),
+            accept_errors = n.accept_errors.load(Ordering::Relaxed),
+            "connections"
+        );
+    }
     let c = &shared.counters;
     tracing::info!(
         pages = c.sessions.load(Ordering::Relaxed),
@@ -416,9 +450,15 @@ pub fn run(args: WebArgs) -> Result<(), NodeError> {
         bad_messages = c.bad_messages.load(Ordering::Relaxed),
         lagged_frames = c.lagged_frames.load(Ordering::Relaxed),
         teleop_failures = c.teleop_failures.load(Ordering::Relaxed),
-        lost_samples = commands.lost + feet.lost + joints.lost + feedback.lost + bus.lost,
+        lost_samples = commands.lost
+            + feet.lost
+            + joints.lost
+            + feedback.lost
+            + bus.lost
+            + truth.lost
+            + imu.lost,
         receive_errors,
-        bad_samples,
+        bad_samples = obs.bad_samples(),
         "web stopped"
     );
     p.finish();

@@ -124,6 +124,7 @@ mod tests {
                 restarts,
                 uptime_s: None,
                 heartbeat_age_ms: None,
+                stale: false,
                 heartbeat_hz: None,
                 reported: None,
                 rates: BTreeMap::new(),

@@ -79,7 +79,38 @@ pub fn start(
         .mcap_writer()
         .create_new_buffered_file(&file)
         .map_err(|e| RecordError::Mcap(file.clone(), e))?;
-    let fail = |e| RecordError::Mcap(file.clone(), e);
+    describe(&mcap, &file, urdf, config_toml, unix_ns)?;
+    Ok((mcap, file))
+}
+
+/// As [`start`], into `path` itself, replacing a file of that name (`hexapod sim walk
+/// --out`: a run that can be made again).
+///
+/// # Errors
+/// [`RecordError::Mcap`] when the file cannot be created.
+pub fn start_replacing(
+    ctx: &Arc<Context>,
+    path: &Path,
+    urdf: &str,
+    config_toml: &str,
+    unix_ns: u64,
+) -> Result<Recording, RecordError> {
+    let fail = |e: foxglove::FoxgloveError| RecordError::Mcap(path.to_owned(), e);
+    let f = File::create(path).map_err(|e| fail(e.into()))?;
+    let mcap = ctx.mcap_writer().create(BufWriter::new(f)).map_err(fail)?;
+    describe(&mcap, path, urdf, config_toml, unix_ns)?;
+    Ok(mcap)
+}
+
+/// The URDF attachment and the metadata records of a new recording.
+fn describe(
+    mcap: &Recording,
+    file: &Path,
+    urdf: &str,
+    config_toml: &str,
+    unix_ns: u64,
+) -> Result<(), RecordError> {
+    let fail = |e| RecordError::Mcap(file.to_owned(), e);
     mcap.attach(&McapAttachment {
         log_time: unix_ns,
         create_time: unix_ns,
@@ -98,7 +129,7 @@ pub fn start(
         BTreeMap::from([("toml".to_owned(), config_toml.to_owned())]),
     )
     .map_err(fail)?;
-    Ok((mcap, file))
+    Ok(())
 }
 
 #[cfg(test)]

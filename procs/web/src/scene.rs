@@ -15,7 +15,7 @@
 //! pose (h, Ψ, Θ, Φ) is the *commanded* one of the last teleop command: gait tracks it within
 //! its rate limits and does not publish the tracked value.
 
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 use shm_types::{FootTargets, JointTargets, ServoFeedback, TeleopCommand, LEGS, NOT_AVAILABLE_US};
 
@@ -87,6 +87,15 @@ impl BodyPose {
     pub fn to_world(&self, p: &Vector3<f64>) -> Vector3<f64> {
         self.rotation() * p + self.translation()
     }
+
+    /// S0 in the world as an isometry (what [`leg_points_at`] takes).
+    pub fn isometry(&self) -> Isometry3<f64> {
+        let r = Rotation3::from_matrix_unchecked(self.rotation());
+        Isometry3::from_parts(
+            Translation3::from(self.translation()),
+            UnitQuaternion::from_rotation_matrix(&r),
+        )
+    }
 }
 
 /// Joint angles measured by the servos: each servo's last position reading converted to its
@@ -114,15 +123,25 @@ pub fn leg_points(
     pose: &BodyPose,
     angles: &[[f64; JOINTS_PER_LEG]; LEGS],
 ) -> [[Vector3<f64>; POINTS_PER_LEG]; LEGS] {
+    leg_points_at(body, &pose.isometry(), angles)
+}
+
+/// The points of every leg with S0 at `place` in the world (the odometry's pose, or the true
+/// pose of a simulated body): `[leg][mount, joint 2..5, foot]`.
+pub fn leg_points_at(
+    body: &Body,
+    place: &Isometry3<f64>,
+    angles: &[[f64; JOINTS_PER_LEG]; LEGS],
+) -> [[Vector3<f64>; POINTS_PER_LEG]; LEGS] {
     core::array::from_fn(|leg| {
         let l = &body.legs()[leg];
         let q = JointAngles(angles[leg]);
         let joints = l.joint_points_body(&q);
         let m = l.mount();
         let mut out = [Vector3::zeros(); POINTS_PER_LEG];
-        out[0] = pose.to_world(&Vector3::new(m.x, m.y, 0.0));
+        out[0] = (place * nalgebra::Point3::new(m.x, m.y, 0.0)).coords;
         for (slot, p) in out[1..].iter_mut().zip(joints.iter()) {
-            *slot = pose.to_world(p);
+            *slot = (place * nalgebra::Point3::from(*p)).coords;
         }
         out
     })
@@ -131,10 +150,15 @@ pub fn leg_points(
 /// The support polygon: the convex hull (counter-clockwise) of the stance feet's ground
 /// points, (x, y) in the world. Fewer than three stance feet give what there is.
 pub fn support_polygon(feet: &FootTargets, pose: &BodyPose) -> Vec<[f64; 2]> {
+    support_polygon_at(feet, &pose.isometry())
+}
+
+/// [`support_polygon`] with S0 at `place` in the world.
+pub fn support_polygon_at(feet: &FootTargets, place: &Isometry3<f64>) -> Vec<[f64; 2]> {
     let mut pts: Vec<[f64; 2]> = (0..LEGS)
         .filter(|&leg| feet.in_stance(leg))
         .map(|leg| {
-            let w = pose.to_world(&Vector3::from(feet.feet[leg]));
+            let w = place * nalgebra::Point3::from(feet.feet[leg]);
             [w.x, w.y]
         })
         .collect();

@@ -19,8 +19,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{Query, State};
-use axum::http::{header, StatusCode};
+use axum::extract::{Extension, Query, State};
+use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
@@ -33,6 +33,8 @@ use tokio::sync::{broadcast, mpsc, watch};
 use hexapod_teleop::protocol;
 
 use crate::drive::{self, PageMessage, MAX_PAGE_MESSAGE};
+use crate::limits::valid_websocket_key;
+use crate::serve::{Gate, SlotHandle};
 
 /// The page.
 pub const INDEX_HTML: &str = include_str!("../assets/index.html");
@@ -48,6 +50,9 @@ pub const RELEASE_AFTER: Duration = Duration::from_secs(1);
 pub const TELEOP_CONNECT_TIMEOUT: Duration = Duration::from_secs(1);
 /// Frames queued per page before a slow page starts missing frames.
 pub const FRAME_QUEUE: usize = 16;
+/// Longest wait for one message to a page to be taken by its connection; a page that reads
+/// nothing (a full TCP window) is closed after it.
+pub const SEND_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// Counters of the HTTP side (reported in the heartbeat's error total and at exit).
 #[derive(Debug, Default)]
@@ -92,6 +97,11 @@ pub struct Shared {
     pub urdf: String,
     /// Counters.
     pub counters: Counters,
+    /// A page's WebSocket that sent nothing (not even a pong) this long is closed; it is
+    /// pinged every third of it.
+    pub ws_idle_timeout: Duration,
+    /// The page server's connection gate (its counters: idle closes, bad upgrades).
+    pub gate: Arc<Gate>,
 }
 
 impl Shared {
@@ -178,14 +188,42 @@ async fn robot_urdf(State(s): State<Arc<Shared>>, Query(q): Query<TokenQuery>) -
 async fn ws(
     State(s): State<Arc<Shared>>,
     Query(q): Query<TokenQuery>,
+    headers: HeaderMap,
+    slot: Option<Extension<SlotHandle>>,
     upgrade: WebSocketUpgrade,
 ) -> Response {
     if !s.authorized(&q) {
         return unauthorized(&s);
     }
+    // axum checks that the key is there, not what it is (RFC 6455 4.2.1: base64 of 16 bytes).
+    let key_ok = headers
+        .get(header::SEC_WEBSOCKET_KEY)
+        .is_some_and(|k| valid_websocket_key(k.as_bytes()));
+    if !key_ok {
+        s.gate.counters.bad_upgrades.fetch_add(1, Ordering::Relaxed);
+        return (
+            StatusCode::BAD_REQUEST,
+            "Sec-WebSocket-Key must be the base64 of 16 bytes\n",
+        )
+            .into_response();
+    }
+    // The connection's slot stays taken while the session runs (the HTTP connection itself
+    // ends with the upgrade).
+    let slot = slot.map(|Extension(h)| h);
     upgrade
         .max_message_size(MAX_PAGE_MESSAGE)
-        .on_upgrade(move |socket| session(socket, s))
+        .on_upgrade(move |socket| async move {
+            let _slot = slot;
+            session(socket, s).await;
+        })
+}
+
+/// Sends `msg` within [`SEND_TIMEOUT`]; false when the page is gone or reads nothing.
+async fn send_timed(socket: &mut WebSocket, msg: Message) -> bool {
+    matches!(
+        tokio::time::timeout(SEND_TIMEOUT, socket.send(msg)).await,
+        Ok(Ok(()))
+    )
 }
 
 /// One page's connection to the teleop server.
@@ -262,10 +300,14 @@ async fn session(mut socket: WebSocket, shared: Arc<Shared>) {
     shared.counters.sessions.fetch_add(1, Ordering::Relaxed);
     let hello = shared.hello.lock().map(|h| h.clone()).ok();
     if let Some(h) = hello {
-        if socket.send(Message::text(h.as_ref())).await.is_err() {
+        if !send_timed(&mut socket, Message::text(h.as_ref())).await {
             return;
         }
     }
+    // Anything from the page (a message, a pong) counts as alive.
+    let mut last_heard = tokio::time::Instant::now();
+    let ping_every = (shared.ws_idle_timeout / 3).max(Duration::from_millis(100));
+    let mut next_ping = last_heard + ping_every;
     let mut frames = shared.frames.subscribe();
     let mut events = shared.events.subscribe();
     let mut procs = shared.procs.clone();
@@ -282,6 +324,9 @@ async fn session(mut socket: WebSocket, shared: Arc<Shared>) {
             l = next_teleop_line(&mut link) => Event::TeleopLine(l),
             _ = idle.tick() => Event::Idle,
         };
+        if matches!(event, Event::Page(Some(Ok(_)))) {
+            last_heard = tokio::time::Instant::now();
+        }
         let out: Option<String> = match event {
             Event::Page(None) | Event::Page(Some(Err(_))) => break,
             Event::Page(Some(Ok(Message::Text(text)))) => {
@@ -352,6 +397,22 @@ async fn session(mut socket: WebSocket, shared: Arc<Shared>) {
                 Some(teleop_state(false, "teleop closed the connection"))
             }
             Event::Idle => {
+                let now = tokio::time::Instant::now();
+                if now.duration_since(last_heard) > shared.ws_idle_timeout {
+                    shared
+                        .gate
+                        .counters
+                        .idle_closed
+                        .fetch_add(1, Ordering::Relaxed);
+                    tracing::debug!("page silent: WebSocket closed");
+                    break;
+                }
+                if now >= next_ping {
+                    next_ping = now + ping_every;
+                    if !send_timed(&mut socket, Message::Ping(axum::body::Bytes::new())).await {
+                        break;
+                    }
+                }
                 if link.is_some() && last_drive.elapsed() > RELEASE_AFTER {
                     link = None;
                     Some(teleop_state(false, "released (no commands)"))
@@ -361,7 +422,7 @@ async fn session(mut socket: WebSocket, shared: Arc<Shared>) {
             }
         };
         if let Some(text) = out {
-            if socket.send(Message::text(text)).await.is_err() {
+            if !send_timed(&mut socket, Message::text(text)).await {
                 break;
             }
         }

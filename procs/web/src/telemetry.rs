@@ -5,9 +5,9 @@
 //!
 //! | topic | schema | rate |
 //! |---|---|---|
-//! | `/tf` | `foxglove.FrameTransforms`: `odom → base_link` (odometry, commanded body pose) and every link of the URDF at the commanded joint angles | every `JointTargets` |
+//! | `/tf` | `foxglove.FrameTransforms`: `odom → base_link` (odometry, commanded body pose) and every link of the URDF at the commanded joint angles; in simulation also `world → odom`, `world → truth/base_link` and the links at the measured angles (`truth/` prefix) | every `JointTargets`; every `SimTruth` |
 //! | `/tf_measured` | `foxglove.FrameTransforms`: `base_link → measured/base_link` and the links at the measured angles (`measured/` prefix) | ≤ [`MEASURED_TF_HZ`] |
-//! | `/scene` | `foxglove.SceneUpdate`: foot targets (stance/swing), support polygon, walked path | ≤ [`SCENE_HZ`] |
+//! | `/scene` | `foxglove.SceneUpdate`: foot targets (stance/swing), support polygon, walked path; in simulation the contact forces (arrows) and the true path | ≤ [`SCENE_HZ`] each |
 //! | `/joint_targets` | JSON `hexapod.JointTargets` | every sample |
 //! | `/servo_feedback` | JSON `hexapod.ServoFeedback` (positions as joint angles and counts, currents, link, error) | every sample |
 //! | `/foot_targets` | JSON `hexapod.FootTargets` | every sample |
@@ -15,9 +15,19 @@
 //! | `/teleop_command` | JSON `hexapod.TeleopCommand` | every sample |
 //! | `/log` | `foxglove.Log`: every process's log lines at `info` and above (from `hexapod/<instance>/log`; `name` the process, `file` the module, the message starts with the PID) and what the web process observes (process states, teleop errors, bus faults) | on events |
 //! | `/robot_description` | JSON `std_msgs/String` with the URDF | once, and to every WebSocket client that subscribes |
+//! | `/sim/truth` | JSON `hexapod.SimTruth`: simulated time, true body pose and velocity, `body_contact`, `feet` (legs 1..6: `contact`, `force_n`, position, slip), joint torques (simulator only) | every sample (servo-sim: up to 100 Hz of simulated time) |
+//! | `/imu` | JSON `hexapod.Imu`: accelerometer and gyroscope in the body frame | every sample |
+//!
+//! With a simulator (servo-sim publishes `SimTruth`), `/tf` also carries `world → odom`
+//! (identity) and `world → truth/base_link` (the true body pose) with every truth sample, with
+//! the links under it at the measured joint angles (a URDF layer with the frame prefix
+//! `truth/` draws the robot where it really is), and `/scene` the contact forces as arrows
+//! (1 cm per N) and the true path, in `world` ([`crate::truth`]). Foxglove has no IMU schema of its own, so `/imu` is JSON like the other
+//! `hexapod.*` channels (fields named after their units).
 //!
 //! Log times are the samples' publish stamps (CLOCK_MONOTONIC) mapped to the wall clock once
-//! at start, kept strictly increasing per channel.
+//! at start, kept strictly increasing per channel (offline, [`crate::offline`]: the stamps
+//! are simulated time and map to themselves).
 //!
 //! With the URDF (`/robot_description`, or the MCAP attachment `robot.urdf`) in a 3D panel's
 //! URDF layer, Foxglove draws the robot at the frames of `/tf`; a second URDF layer with the
@@ -27,16 +37,15 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use foxglove::messages::{
-    log::Level, scene_entity_deletion, Color, FrameTransform, FrameTransforms, LinePrimitive, Log,
-    Point3, Pose, Quaternion, SceneEntity, SceneEntityDeletion, SceneUpdate, SpherePrimitive,
-    Timestamp, Vector3 as FgVector3,
+    log::Level, Color, FrameTransform, FrameTransforms, LinePrimitive, Log, Point3, Pose,
+    Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3 as FgVector3,
 };
 use foxglove::{Channel, Context, PartialMetadata, RawChannel, Schema};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde_json::json;
 use shm_types::{
-    BusStats, FootTargets, JointTargets, LogLine, ServoFeedback, TeleopCommand, JOINTS_PER_LEG,
-    LEGS, NOT_AVAILABLE_US,
+    BusStats, FootTargets, Imu, JointTargets, LogLine, ServoFeedback, SimTruth, TeleopCommand,
+    JOINTS_PER_LEG, LEGS, NOT_AVAILABLE_US,
 };
 
 use hexapod_ik::urdf::{self, Origin};
@@ -54,7 +63,7 @@ pub const ODOM_FRAME: &str = "odom";
 pub const MEASURED_PREFIX: &str = "measured/";
 
 /// Every topic this module logs, with its schema name.
-pub const TOPICS: [(&str, &str); 10] = [
+pub const TOPICS: [(&str, &str); 12] = [
     ("/tf", "foxglove.FrameTransforms"),
     ("/tf_measured", "foxglove.FrameTransforms"),
     ("/scene", "foxglove.SceneUpdate"),
@@ -65,6 +74,8 @@ pub const TOPICS: [(&str, &str); 10] = [
     ("/teleop_command", "hexapod.TeleopCommand"),
     ("/log", "foxglove.Log"),
     ("/robot_description", "std_msgs/String"),
+    ("/sim/truth", "hexapod.SimTruth"),
+    ("/imu", "hexapod.Imu"),
 ];
 
 /// A Foxglove timestamp from ns since the Unix epoch.
@@ -356,12 +367,10 @@ pub fn scene_update(
             color(0.6, 0.6, 0.6, 1.0),
         ));
     }
+    // Entities replace their predecessors of the same id; no deletion, so that the truth's
+    // entities (logged on their own) stay.
     SceneUpdate {
-        deletions: vec![SceneEntityDeletion {
-            timestamp: Some(stamp),
-            r#type: scene_entity_deletion::Type::All as i32,
-            id: String::new(),
-        }],
+        deletions: Vec::new(),
         entities: vec![targets, polygon, walked],
     }
 }
@@ -481,6 +490,55 @@ fn schemas() -> BTreeMap<&'static str, Vec<u8>> {
         "std_msgs/String",
         object_schema("std_msgs/String", &[("data", string())]),
     );
+    let vec3 =
+        || json!({ "type": "array", "items": { "type": "number" }, "minItems": 3, "maxItems": 3 });
+    let foot = json!({ "type": "object", "properties": {
+        "leg": { "type": "integer" },
+        "contact": { "type": "boolean" },
+        "force_n": vec3(),
+        "position_m": vec3(),
+        "slip_mps": num(),
+    } });
+    m.insert(
+        "hexapod.SimTruth",
+        object_schema(
+            "hexapod.SimTruth",
+            &[
+                ("seq", int()),
+                ("publish_time_ns", int()),
+                ("sim_time_ns", int()),
+                ("position_m", vec3()),
+                (
+                    "orientation",
+                    json!({ "type": "object", "properties": {
+                        "w": num(), "x": num(), "y": num(), "z": num() } }),
+                ),
+                ("rpy_rad", vec3()),
+                ("linear_velocity_mps", vec3()),
+                ("angular_velocity_radps", vec3()),
+                ("body_contact", json!({ "type": "boolean" })),
+                ("feet", json!({ "type": "array", "items": foot })),
+                ("weight_n", num()),
+                ("joint_torque_nm", grid()),
+                ("divergence", json!({ "type": ["string", "null"] })),
+            ],
+        ),
+    );
+    m.insert(
+        "hexapod.Imu",
+        object_schema(
+            "hexapod.Imu",
+            &[
+                ("seq", int()),
+                ("publish_time_ns", int()),
+                ("sample_time_ns", int()),
+                ("frame_id", string()),
+                ("accel_mps2", vec3()),
+                ("gyro_radps", vec3()),
+                ("source", string()),
+            ],
+        ),
+    );
     m
 }
 
@@ -526,6 +584,8 @@ pub struct Telemetry {
     tf_measured_last: Monotonic,
     scene: Channel<SceneUpdate>,
     scene_last: Monotonic,
+    feet_scene_due: u64,
+    truth_scene_due: u64,
     log: Channel<Log>,
     log_last: Monotonic,
     joint_targets: JsonChannel,
@@ -534,6 +594,8 @@ pub struct Telemetry {
     bus_stats: JsonChannel,
     teleop_command: JsonChannel,
     robot_description: JsonChannel,
+    sim_truth: JsonChannel,
+    imu: JsonChannel,
     urdf: String,
 }
 
@@ -582,6 +644,8 @@ impl Telemetry {
             tf_measured_last: Monotonic::default(),
             scene: ctx.channel_builder("/scene").build(),
             scene_last: Monotonic::default(),
+            feet_scene_due: 0,
+            truth_scene_due: 0,
             log: ctx.channel_builder("/log").build(),
             log_last: Monotonic::default(),
             joint_targets: json_channel("/joint_targets", "hexapod.JointTargets")?,
@@ -590,6 +654,8 @@ impl Telemetry {
             bus_stats: json_channel("/bus_stats", "hexapod.BusStats")?,
             teleop_command: json_channel("/teleop_command", "hexapod.TeleopCommand")?,
             robot_description: json_channel("/robot_description", "std_msgs/String")?,
+            sim_truth: json_channel("/sim/truth", "hexapod.SimTruth")?,
+            imu: json_channel("/imu", "hexapod.Imu")?,
             urdf,
         })
     }
@@ -680,12 +746,56 @@ impl Telemetry {
     pub fn on_feet(&mut self, feet: &FootTargets, support: &[[f64; 2]], path: &[[f64; 2]]) {
         let t = self.unix_ns(feet.stamp.publish_time_ns);
         self.foot_targets.log(&foot_targets_json(feet), t);
-        if t >= self.scene_last.0 + 1_000_000_000 / SCENE_HZ {
+        if t >= self.feet_scene_due {
+            self.feet_scene_due = t + 1_000_000_000 / SCENE_HZ;
             let t = self.scene_last.next(t);
             let update = scene_update(feet, support, path, timestamp(t));
             self.scene
                 .log_with_meta(&update, PartialMetadata::with_log_time(t));
         }
+    }
+
+    /// A new `SimTruth` sample (finite, checked by the caller): `/sim/truth`, the true body on
+    /// `/tf` with its links at `measured` (the measured joint angles, `truth/` prefix), and at
+    /// most [`SCENE_HZ`] times a second the contact forces and `path` (the true path, world
+    /// (x, y)) on `/scene`.
+    pub fn on_truth(
+        &mut self,
+        truth: &SimTruth,
+        measured: &[[f64; JOINTS_PER_LEG]; LEGS],
+        path: &[[f64; 2]],
+    ) {
+        let t = self.unix_ns(truth.stamp.publish_time_ns);
+        self.sim_truth.log(&crate::truth::sim_truth_json(truth), t);
+        let tf_t = self.tf_last.next(t);
+        let stamp = timestamp(tf_t);
+        let mut transforms = crate::truth::truth_transforms(truth, stamp);
+        transforms.extend(link_transforms(
+            &self.origins,
+            measured,
+            crate::truth::TRUTH_PREFIX,
+            stamp,
+        ));
+        self.tf.log_with_meta(
+            &FrameTransforms { transforms },
+            PartialMetadata::with_log_time(tf_t),
+        );
+        if t >= self.truth_scene_due {
+            self.truth_scene_due = t + 1_000_000_000 / SCENE_HZ;
+            let t = self.scene_last.next(t);
+            let update = SceneUpdate {
+                deletions: Vec::new(),
+                entities: crate::truth::truth_entities(truth, path, timestamp(t)),
+            };
+            self.scene
+                .log_with_meta(&update, PartialMetadata::with_log_time(t));
+        }
+    }
+
+    /// A new `Imu` sample: `/imu`.
+    pub fn on_imu(&mut self, imu: &Imu) {
+        let t = self.unix_ns(imu.stamp.publish_time_ns);
+        self.imu.log(&crate::truth::imu_json(imu), t);
     }
 
     /// A new `BusStats` sample.
@@ -792,6 +902,11 @@ mod tests {
             foot_targets_json(&FootTargets::default()),
         );
         check("hexapod.BusStats", bus_stats_json(&BusStats::default()));
+        check(
+            "hexapod.SimTruth",
+            crate::truth::sim_truth_json(&SimTruth::default()),
+        );
+        check("hexapod.Imu", crate::truth::imu_json(&Imu::default()));
         check(
             "hexapod.TeleopCommand",
             teleop_command_json(&TeleopCommand::default()),

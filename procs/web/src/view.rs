@@ -7,12 +7,17 @@
 //! samples that arrived since the previous frame (bus cycle times and input-to-wire latencies
 //! of every bus cycle, servo currents once per frame). A page that falls behind misses
 //! frames, and with them their plot samples; the 3D view is always the latest.
+//!
+//! With a simulator (servo-sim publishes `SimTruth`), the robot is drawn at its true pose in
+//! the world while the truth is fresh (at most [`TRUTH_STALE_NS`] old), with the contact
+//! forces and the true path beside the odometry's; without one (the real robot) it is drawn at
+//! the odometry's pose, as before.
 
-use nalgebra::Vector3;
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use serde::Serialize;
 use shm_types::{
-    BusStats, FootTargets, JointTargets, ServoFeedback, TeleopCommand, JOINTS_PER_LEG, LEGS,
-    NOT_AVAILABLE_US, SERVOS,
+    BusStats, FootTargets, JointTargets, ServoFeedback, SimTruth, TeleopCommand, JOINTS_PER_LEG,
+    LEGS, NOT_AVAILABLE_US, SERVOS,
 };
 
 use hexapod_ik::Body;
@@ -25,6 +30,8 @@ pub const PATH_STEP_M: f64 = 0.01;
 pub const PATH_MAX_POINTS: usize = 20_000;
 /// Plot samples kept between two frames (more are dropped, oldest first).
 pub const MAX_SAMPLES_PER_FRAME: usize = 512;
+/// A truth sample older than this is not drawn (the simulator stopped), ns.
+pub const TRUTH_STALE_NS: u64 = 1_000_000_000;
 
 /// Rounds to 0.1 mm (or 1e-4 of any unit): the page draws in pixels, not in nanometres.
 fn r4(x: f64) -> f64 {
@@ -53,6 +60,8 @@ pub struct Hello {
     pub body_size_m: [f64; 2],
     /// The path walked so far, world (x, y), m.
     pub path: Vec<[f64; 2]>,
+    /// The true path so far (simulator only; empty on the robot), world (x, y), m.
+    pub truth_path: Vec<[f64; 2]>,
     /// The Foxglove WebSocket URL's port, when it is served.
     pub foxglove_port: Option<u16>,
     /// The MCAP file being written, when recording.
@@ -105,8 +114,11 @@ pub struct StateFrame {
     pub kind: &'static str,
     /// Time of the frame, s since the web process started.
     pub t: f64,
-    /// The body in the world.
+    /// The body in the world (odometry and commanded pose).
     pub pose: BodyPose,
+    /// The simulator's ground truth, when a fresh sample is there; the body, legs, targets
+    /// and support polygon below are then drawn at the true pose.
+    pub truth: Option<TruthFrame>,
     /// Body corners (front-left, rear-left, rear-right, front-right) in the world, m.
     pub body: [[f64; 3]; 4],
     /// Commanded legs: `[leg][mount, joint 2..5, foot]`, world, m.
@@ -123,6 +135,8 @@ pub struct StateFrame {
     pub support: Vec<[f64; 2]>,
     /// Path points added since the previous frame, world (x, y), m.
     pub path_add: Vec<[f64; 2]>,
+    /// True-path points added since the previous frame, world (x, y), m.
+    pub truth_path_add: Vec<[f64; 2]>,
     /// Gait in use.
     pub gait: String,
     /// Applied velocity: vx, vy (m/s), yaw rate (rad/s).
@@ -144,6 +158,80 @@ pub struct StateFrame {
     pub seq: [u64; 3],
 }
 
+/// The ground truth of a frame.
+#[derive(Debug, Clone, Serialize)]
+pub struct TruthFrame {
+    /// Simulated time, s.
+    pub sim_time: f64,
+    /// The body frame S0 in the world, m.
+    pub position: [f64; 3],
+    /// Roll, pitch, yaw of the body, rad.
+    pub rpy: [f64; 3],
+    /// Bit `leg`: that foot touches the ground.
+    pub contact: u8,
+    /// The body itself touches the ground.
+    pub body_contact: bool,
+    /// Contact-force arrows (tail, head), world, m; 1 cm per N
+    /// ([`crate::truth::FORCE_SCALE_M_PER_N`]).
+    pub forces: Vec<[[f64; 3]; 2]>,
+    /// Vertical force of the ground on each foot (the weight each leg carries), N.
+    pub load_n: [f64; LEGS],
+    /// The divergence, if the simulation stopped.
+    pub divergence: Option<&'static str>,
+}
+
+/// A walked path: world (x, y) points at least [`PATH_STEP_M`] apart, the newest
+/// [`PATH_MAX_POINTS`] kept, and the points not yet handed to the page.
+#[derive(Debug, Clone, Default)]
+pub struct Trail {
+    points: Vec<[f64; 2]>,
+    sent: usize,
+    dropped: usize,
+}
+
+impl Trail {
+    /// A trail starting at `start` (already "sent": a page gets it in the hello).
+    pub fn starting_at(start: [f64; 2]) -> Self {
+        Self {
+            points: vec![start],
+            sent: 1,
+            dropped: 0,
+        }
+    }
+
+    /// Adds `p` if it is [`PATH_STEP_M`] from the last point (or the trail is empty).
+    pub fn push(&mut self, p: [f64; 2]) {
+        let p = [r4(p[0]), r4(p[1])];
+        let far = self
+            .points
+            .last()
+            .is_none_or(|l| (p[0] - l[0]).hypot(p[1] - l[1]) >= PATH_STEP_M);
+        if far {
+            if self.points.len() == PATH_MAX_POINTS {
+                self.points.remove(0);
+                self.dropped += 1;
+            }
+            self.points.push(p);
+        }
+    }
+
+    /// Every point kept.
+    pub fn points(&self) -> &[[f64; 2]] {
+        &self.points
+    }
+
+    /// The points added since the last call.
+    pub fn take_new(&mut self) -> Vec<[f64; 2]> {
+        let start = self
+            .sent
+            .saturating_sub(self.dropped)
+            .min(self.points.len());
+        let out = self.points[start..].to_vec();
+        self.sent = self.points.len() + self.dropped;
+        out
+    }
+}
+
 /// Assembles [`StateFrame`]s from the latest samples.
 #[derive(Debug, Clone)]
 pub struct View {
@@ -157,9 +245,9 @@ pub struct View {
     feedback: ServoFeedback,
     command: Option<TeleopCommand>,
     bus: BusStats,
-    path: Vec<[f64; 2]>,
-    path_sent: usize,
-    path_dropped: usize,
+    path: Trail,
+    truth: Option<SimTruth>,
+    truth_path: Trail,
     cycle: Vec<[f64; 2]>,
     latency: Vec<[f64; 2]>,
     hold: [[f64; JOINTS_PER_LEG]; LEGS],
@@ -192,9 +280,9 @@ impl View {
             feedback: ServoFeedback::default(),
             command: None,
             bus: BusStats::default(),
-            path: vec![[0.0, 0.0]],
-            path_sent: 1,
-            path_dropped: 0,
+            path: Trail::starting_at([0.0, 0.0]),
+            truth: None,
+            truth_path: Trail::default(),
             cycle: Vec::new(),
             latency: Vec::new(),
             hold,
@@ -207,21 +295,31 @@ impl View {
 
     /// The walked path so far, world (x, y), m.
     pub fn path(&self) -> &[[f64; 2]] {
-        &self.path
+        self.path.points()
+    }
+
+    /// The true path so far (empty without a simulator), world (x, y), m.
+    pub fn truth_path(&self) -> &[[f64; 2]] {
+        self.truth_path.points()
     }
 
     /// New foot targets (non-finite samples are ignored by the caller's check).
     pub fn on_feet(&mut self, feet: &FootTargets) {
         self.feet = *feet;
-        let p = [r4(feet.odometry.x), r4(feet.odometry.y)];
-        let last = self.path.last().copied().unwrap_or([0.0, 0.0]);
-        if (p[0] - last[0]).hypot(p[1] - last[1]) >= PATH_STEP_M {
-            if self.path.len() == PATH_MAX_POINTS {
-                self.path.remove(0);
-                self.path_dropped += 1;
-            }
-            self.path.push(p);
-        }
+        self.path.push([feet.odometry.x, feet.odometry.y]);
+    }
+
+    /// A new ground-truth sample (finite, checked by the caller).
+    pub fn on_truth(&mut self, truth: &SimTruth) {
+        self.truth = Some(*truth);
+        self.truth_path.push([truth.position[0], truth.position[1]]);
+    }
+
+    /// The latest truth sample if it is fresh at `now_ns`.
+    fn fresh_truth(&self, now_ns: u64) -> Option<&SimTruth> {
+        self.truth
+            .as_ref()
+            .filter(|t| now_ns.saturating_sub(t.stamp.publish_time_ns) <= TRUTH_STALE_NS)
     }
 
     /// New joint targets.
@@ -281,31 +379,38 @@ impl View {
     /// The frame at `now_ns`; takes the plot samples and path points gathered since the last.
     pub fn frame(&mut self, now_ns: u64) -> StateFrame {
         let pose = self.pose();
-        let cmd = scene::leg_points(&self.body, &pose, &self.commanded());
-        let meas = scene::leg_points(&self.body, &pose, &self.measured());
+        let truth = self.fresh_truth(now_ns).copied();
+        // Where S0 is drawn: at the true pose when there is one, else the odometry's.
+        let place = truth.as_ref().map_or_else(
+            || pose.isometry(),
+            |t| {
+                Isometry3::from_parts(
+                    Translation3::from(Vector3::from(t.position)),
+                    crate::truth::orientation(t),
+                )
+            },
+        );
+        let world = |p: Vector3<f64>| p3(&(place * Point3::from(p)).coords);
+        let cmd = scene::leg_points_at(&self.body, &place, &self.commanded());
+        let meas = scene::leg_points_at(&self.body, &place, &self.measured());
         let [l, w] = self.body_size;
         let corners = [[0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5], [0.5, -0.5]]
-            .map(|[a, b]| p3(&pose.to_world(&Vector3::new(a * l, b * w, 0.0))));
-        let targets = self
-            .feet
-            .feet
-            .map(|f| p3(&pose.to_world(&Vector3::from(f))));
-        let support = scene::support_polygon(&self.feet, &pose)
+            .map(|[a, b]| world(Vector3::new(a * l, b * w, 0.0)));
+        let targets = self.feet.feet.map(|f| world(Vector3::from(f)));
+        let support = scene::support_polygon_at(&self.feet, &place)
             .into_iter()
             .map(|[x, y]| [r4(x), r4(y)])
             .collect();
-        let start = self
-            .path_sent
-            .saturating_sub(self.path_dropped)
-            .min(self.path.len());
-        let path_add = self.path[start..].to_vec();
-        self.path_sent = self.path.len() + self.path_dropped;
+        let path_add = self.path.take_new();
+        let truth_path_add = self.truth_path.take_new();
+        let truth = truth.map(|t| truth_frame(&t));
         let b = &self.bus;
         let fb = &self.feedback;
         StateFrame {
             kind: "state",
             t: self.seconds(now_ns),
             pose,
+            truth,
             body: corners,
             cmd: cmd.map(|leg| leg.map(|p| p3(&p))),
             meas: meas.map(|leg| leg.map(|p| p3(&p))),
@@ -318,6 +423,7 @@ impl View {
             stance: self.feet.stance_mask,
             support,
             path_add,
+            truth_path_add,
             gait: self
                 .feet
                 .gait()
@@ -351,6 +457,23 @@ impl View {
                 self.feet.stamp.seq,
             ],
         }
+    }
+}
+
+fn truth_frame(t: &SimTruth) -> TruthFrame {
+    let (roll, pitch, yaw) = crate::truth::orientation(t).euler_angles();
+    TruthFrame {
+        sim_time: r4(t.sim_time_ns as f64 * 1e-9),
+        position: p3(&Vector3::from(t.position)),
+        rpy: [r4(roll), r4(pitch), r4(yaw)],
+        contact: t.foot_contact,
+        body_contact: t.body_contact != 0,
+        forces: crate::truth::force_arrows(t)
+            .into_iter()
+            .map(|(_, tail, head)| [tail, head].map(|p| p3(&Vector3::from(p))))
+            .collect(),
+        load_n: core::array::from_fn(|leg| (t.foot_force[leg][2] * 100.0).round() / 100.0),
+        divergence: crate::truth::divergence_name(t.divergence),
     }
 }
 
@@ -402,6 +525,48 @@ mod tests {
         assert!(again.cycle_ms.is_empty() && again.latency_ms.is_empty());
         assert!(again.path_add.is_empty());
         assert_eq!(view.path().len(), 6);
+    }
+
+    #[test]
+    fn a_fresh_truth_places_the_robot_at_its_true_pose_and_a_stale_one_does_not() {
+        let cfg = Config::default();
+        let mut view = View::new(&cfg, 0).unwrap();
+        let odometry = view.frame(0);
+        assert!(odometry.truth.is_none() && odometry.truth_path_add.is_empty());
+        // The true body 0.3 m ahead, 2 cm higher, turned a quarter: every drawn point moves
+        // with it (the legs keep their shape about the body).
+        let q = nalgebra::UnitQuaternion::from_axis_angle(
+            &Vector3::z_axis(),
+            core::f64::consts::FRAC_PI_2,
+        );
+        let mut truth = SimTruth {
+            position: [0.3, 0.0, cfg.robot.standing_height_m + 0.02],
+            orientation: [q.w, q.i, q.j, q.k],
+            foot_contact: 0b11_1111,
+            ..SimTruth::default()
+        };
+        truth.stamp.publish_time_ns = 1_000_000_000;
+        for leg in 0..LEGS {
+            truth.foot_force[leg] = [0.0, 0.0, 4.6];
+        }
+        view.on_truth(&truth);
+        let f = view.frame(1_500_000_000);
+        let t = f.truth.as_ref().expect("fresh truth");
+        assert_eq!(t.forces.len(), 6);
+        assert!((t.load_n.iter().sum::<f64>() - 27.6).abs() < 1e-9);
+        assert_eq!(f.truth_path_add, vec![[0.3, 0.0]]);
+        for (a, b) in odometry.cmd.iter().flatten().zip(f.cmd.iter().flatten()) {
+            // Odometry pose: S0 at (0, 0, h); truth: (0.3, 0, h + 0.02), turned by 90°.
+            let expect = [0.3 - a[1], a[0], a[2] + 0.02];
+            for k in 0..3 {
+                assert!((b[k] - expect[k]).abs() < 2e-4, "{a:?} -> {b:?}");
+            }
+        }
+        // Two seconds later without a new sample: drawn at the odometry's pose again.
+        let stale = view.frame(2_500_000_000);
+        assert!(stale.truth.is_none());
+        assert_eq!(stale.cmd, odometry.cmd);
+        assert_eq!(view.truth_path(), &[[0.3, 0.0]]);
     }
 
     #[test]

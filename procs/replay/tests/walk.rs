@@ -1,7 +1,7 @@
 //! `hexapod sim walk` in virtual time: the robot's body walks, its feet slide on ice, it stands up from
 //! lying, and the same walk gives the same figures.
 
-use hexapod_replay::walk::{walk, WalkReport, WalkSpec};
+use hexapod_replay::walk::{walk, WalkReport, WalkSpec, COMMAND_PERIOD_US};
 use rt_config::Config;
 
 fn tripod(vx: f64, seconds: f64) -> WalkSpec {
@@ -63,6 +63,76 @@ fn on_ice_the_feet_slide() {
     assert!(ice.slip_per_step_mm[0] > 4.0 * dry.slip_per_step_mm[0].max(0.5));
     assert!(ice.slip_path_per_step_mm[0] > 5.0 * dry.slip_path_per_step_mm[0].max(0.5));
     assert!(ice.peak_current_max_a > dry.peak_current_max_a);
+}
+
+/// A tripod at `speed` forward for `walk_s`, then told to stop and stand for `stand_s`: the
+/// walk, and the time of the stop command (µs from the first command).
+fn walk_then_stop(walk_s: f64, stand_s: f64, speed: f64) -> (WalkSpec, u64) {
+    let stop_us = (walk_s * 1e6) as u64;
+    let end_us = stop_us + (stand_s * 1e6) as u64;
+    let height = Config::default().robot.standing_height_m;
+    let mut log = String::new();
+    let mut t = 0;
+    while t < end_us {
+        let vx = if t < stop_us { speed } else { 0.0 };
+        log.push_str(&format!(
+            "{t} {{\"v\":1,\"seq\":{},\"vx\":{vx},\"vy\":0.0,\"yaw_rate\":0.0,\
+             \"height\":{height},\"yaw\":0.0,\"pitch\":0.0,\"roll\":0.0,\"gait\":\"tripod\"}}\n",
+            t / COMMAND_PERIOD_US + 1
+        ));
+        t += COMMAND_PERIOD_US;
+    }
+    let spec = WalkSpec {
+        seconds: walk_s + stand_s,
+        input: Some(log),
+        ..WalkSpec::default()
+    };
+    (spec, stop_us)
+}
+
+/// How far the body moves on from the stop command to the end of the walk, m.
+fn stopping_distance(cfg: &Config, spec: &WalkSpec, stop_us: u64) -> f64 {
+    let mut x_stop = None;
+    let mut x_end = 0.0;
+    let r = walk(cfg, spec, |s, _| {
+        if s.t_us >= s.t0_us + stop_us {
+            let x = s.truth.body.translation.vector.x;
+            x_stop.get_or_insert(x);
+            x_end = x;
+        }
+    })
+    .unwrap();
+    assert!(!r.fell, "{:?}", r.fall_reason);
+    assert_eq!(r.protection_trips, 0);
+    x_end - x_stop.unwrap()
+}
+
+#[test]
+fn on_ice_the_body_slides_on_when_it_is_told_to_stop() {
+    // At a steady speed nothing resists the body (no drag), so on ice it keeps its pace while
+    // its feet slide (the test above). What friction 0.05 cannot give is acceleration: at most
+    // 0.05 g = 0.49 m/s² for the whole robot, against the gait's a_m = 1.5 m/s². Told to stop
+    // from its top speed, the gait brakes the body within v²/2a_m = 2.1 mm; on ice the ground
+    // can stop it no sooner than within v²/(2 · 0.49 m/s²) = 6.5 mm, and meanwhile its true
+    // velocity is well above the commanded zero.
+    let top = Config::default().gait.max_speed_mps;
+    let (spec, stop_us) = walk_then_stop(2.0, 1.0, top);
+    let mut cfg = Config::default();
+    let dry = stopping_distance(&cfg, &spec, stop_us);
+    cfg.sim.ground.friction = 0.05;
+    let ice = stopping_distance(&cfg, &spec, stop_us);
+    eprintln!(
+        "after the stop command the body moved on {:.1} mm on dry ground, {:.1} mm on ice",
+        dry * 1e3,
+        ice * 1e3
+    );
+    assert!(dry < 0.005, "dry ground: {:.1} mm to stop", dry * 1e3);
+    assert!(
+        ice > 2.0 * dry,
+        "ice {:.1} mm against dry {:.1} mm",
+        ice * 1e3,
+        dry * 1e3
+    );
 }
 
 #[test]

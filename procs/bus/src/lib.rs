@@ -151,8 +151,8 @@
 //!
 //! The bus process starts from the measured positions
 //! ([`schedule::Scheduler::start_from_measured`]): its first cycle (after the protocol probe)
-//! only reads every servo's position, so servos left holding by a crashed bus keep holding;
-//! then each servo's targets ramp from where it is to the current target at no more than
+//! only reads every servo's position, so servos left holding by a crashed bus keep holding
+//! (repeated, up to five cycles, while a servo has not answered); then each servo's targets ramp from where it is to the current target at no more than
 //! [`schedule::RESUME_DEG_PER_S`] (360°/s: 3.6° per 10 ms, half the gait planner's largest
 //! step per period while walking), never a jump. A bus started for a swap instead takes the
 //! port and the whole state over from the running one ([`swap`]): its first frame keeps the

@@ -31,7 +31,7 @@ pub use crate::wire::{FrameKind, MAX_FRAME_LEN};
 
 mod resume;
 mod state;
-pub use resume::{Resume, RESUME_DEG_PER_S};
+pub use resume::{Resume, MEASURE_CYCLES_MAX, RESUME_DEG_PER_S};
 pub use state::{EchoState, SchedulerState, StateError};
 
 /// Most servos one bus drives: the robot's ([`shm_types::SERVOS`]).
@@ -707,6 +707,8 @@ pub struct Scheduler {
     reinit: bool,
     /// Start from measured positions ([`Scheduler::start_from_measured`]).
     resume: Resume,
+    /// Measuring cycles run so far ([`Resume::Measure`]).
+    measure_cycles: u32,
     /// Ramp speed, counts per µs.
     resume_counts_per_us: f64,
     /// Per servo, while it ramps: the last value written and when.
@@ -819,6 +821,7 @@ impl Scheduler {
             tap_len: 0,
             reinit: false,
             resume: Resume::Off,
+            measure_cycles: 0,
             resume_counts_per_us: 0.0,
             ramp: [None; MAX_SERVOS],
             sync_list: [0; MAX_SERVOS],

@@ -7,8 +7,11 @@
 //! target, motors on). From the next cycle on, each servo that answered gets targets that
 //! start at its measured position and move towards the current target by at most
 //! `deg_per_s` × the time since its previous write (at most one 10 ms cycle's worth per
-//! write), until they reach it; from then on it follows the targets directly. A servo that
-//! did not answer gets its targets directly, as without the option.
+//! write), until they reach it; from then on it follows the targets directly. While a servo
+//! has not answered, the measuring cycle is repeated, up to [`MEASURE_CYCLES_MAX`] cycles: one
+//! lost answer (a collision, a late simulator on a loaded machine) must not make a servo jump
+//! to its target. A servo that did not answer in any of them gets its targets directly, as
+//! without the option (it is offline, or has no position to start from).
 //!
 //! **The rule** ([`RESUME_DEG_PER_S`], 360°/s: 3.6° per 10 ms period): half the largest step
 //! the gait planner makes in one 10 ms period while walking at the thesis's lift of 0.15 s
@@ -25,6 +28,9 @@ use super::{FrameKind, Scheduler};
 /// How fast a resumed servo's targets move from its measured position to the current
 /// target, servo degrees per second. See the module documentation.
 pub const RESUME_DEG_PER_S: f64 = 360.0;
+/// Measuring cycles at most before the servos that never answered get their targets directly:
+/// about 50 ms of the sync protocol's cycle, in which a servo that answers at all answers.
+pub const MEASURE_CYCLES_MAX: u32 = 5;
 /// A ramp step covers at most this much time, µs (one cycle of a thesis bus).
 const RAMP_STEP_MAX_US: u64 = 10_000;
 /// Servo counts per degree.
@@ -79,16 +85,29 @@ impl Scheduler {
         }
     }
 
-    /// End of the measuring cycle: every servo that answered in it ramps from there.
+    /// End of a measuring cycle: every servo that answered in it ramps from there (its
+    /// latest answer); the cycle is repeated while some servo has not answered in any, up to
+    /// [`MEASURE_CYCLES_MAX`] cycles.
     pub(super) fn end_measure(&mut self) {
         let since = self.cycle_begin_us;
         for (r, s) in self.ramp[..self.n].iter_mut().zip(&self.servos[..self.n]) {
-            *r = match s.state.position_counts {
-                Some(p) if s.state.position_at_us >= since => Some((p, s.state.position_at_us)),
-                _ => None,
-            };
+            if let Some(p) = s.state.position_counts {
+                if s.state.position_at_us >= since {
+                    *r = Some((p, s.state.position_at_us));
+                }
+            }
         }
-        self.resume = Resume::Ramp;
+        self.measure_cycles += 1;
+        let all = self.ramp[..self.n].iter().all(Option::is_some);
+        if all || self.measure_cycles >= MEASURE_CYCLES_MAX {
+            self.resume = Resume::Ramp;
+        }
+    }
+
+    /// Measuring cycles run (at most [`MEASURE_CYCLES_MAX`]; 0 without a start from measured
+    /// positions).
+    pub fn measure_cycles(&self) -> u32 {
+        self.measure_cycles
     }
 
     /// The target to write to servo `i` at `now`: its target, or while it ramps the next
@@ -202,5 +221,68 @@ mod tests {
     #[test]
     fn a_resumed_bus_reads_first_then_ramps_no_faster_than_the_rule_sync() {
         resumed(rt_config::BusProtocol::Auto);
+    }
+
+    /// One servo silent for the first two measuring cycles: the bus measures again rather
+    /// than sending it its target directly, and ramps it from where it is too.
+    fn a_late_answer(protocol: rt_config::BusProtocol) {
+        use crate::virtual_time::Faults;
+        let mut cfg = rt_config::Config::default();
+        cfg.bus.protocol = protocol;
+        let joints: Vec<_> = cfg.robot.joints_in_bus_order().collect();
+        let sc = ScheduleConfig::from_config(&cfg.bus, &cfg.safety);
+        let ids: Vec<u8> = joints.iter().map(|j| j.servo_id).collect();
+        let late = ids[7];
+        let servos = IdealServos::new(&ids, sc.baud, true, 200).with_faults(Faults {
+            silent_id: Some(late),
+            ..Faults::default()
+        });
+        let mut io = VirtualIo::new(servos, 1000);
+        let mut sched = Scheduler::new(sc, &joints).unwrap();
+        sched.start_from_measured(RESUME_DEG_PER_S);
+        let mut lp = BusLoop::new(sched, true);
+        let mut ev = Vec::new();
+        let mut measured_at = None;
+        for seq in 1..100u64 {
+            if lp.scheduler().measure_cycles() == 2 && measured_at.is_none() {
+                io.line.set_faults(Faults::default());
+                measured_at = Some(io.now_us);
+            }
+            let mut t = JointTargets::default();
+            t.stamp.seq = seq;
+            for a in t.angles.iter_mut().flatten() {
+                *a = 0.4;
+            }
+            let mut once = Some(t);
+            lp.run_cycle(&mut io, &mut |_| once.take(), |e| ev.push(*e))
+                .unwrap();
+        }
+        assert_eq!(lp.scheduler().measure_cycles(), 3, "{protocol:?}");
+        let writes = target_writes(&ev);
+        let max_step =
+            (RESUME_DEG_PER_S * COUNTS_PER_DEG * RAMP_STEP_MAX_US as f64 / 1e6).ceil() as u16;
+        let first = writes
+            .iter()
+            .find(|w| w.1 == late)
+            .expect("the late servo written");
+        assert!(
+            first.0 > measured_at.unwrap(),
+            "{protocol:?}: a target before the third measuring cycle"
+        );
+        assert!(
+            first.2.abs_diff(24248) <= max_step,
+            "{protocol:?}: the late servo's first target {} (it holds 24248)",
+            first.2
+        );
+    }
+
+    #[test]
+    fn a_servo_that_misses_the_measuring_cycle_is_measured_again_thesis() {
+        a_late_answer(rt_config::BusProtocol::Thesis);
+    }
+
+    #[test]
+    fn a_servo_that_misses_the_measuring_cycle_is_measured_again_sync() {
+        a_late_answer(rt_config::BusProtocol::Auto);
     }
 }

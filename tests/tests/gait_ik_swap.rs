@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 use hexapod_tests::{process, BusLog, System};
 
 /// The unloaded servos: with the body simulated, servo-sim's heartbeats stopped for a second
-/// around the swaps in this test (docs/NOTES.md, "Known weak points"); what it checks is the
+/// around the swaps and kills in this test (docs/NOTES.md, "Known weak points"); what it checks is the
 /// hand-over, which the body does not change.
 const UNLOADED: &str = "[sim]\nphysics = false\n";
 
@@ -107,7 +107,7 @@ fn median_cycle_us(cyc: &[(u64, [u16; 30])]) -> u64 {
 
 #[test]
 fn a_killed_gait_resumes_where_the_feet_are() {
-    let mut sys = System::start(EXE, "sys-gaitkill", &["--demo", "square"]);
+    let mut sys = System::start_with(EXE, "sys-gaitkill", UNLOADED, &["--demo", "square"]);
     let up = sys
         .wait_all_ready(Duration::from_secs(30))
         .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));

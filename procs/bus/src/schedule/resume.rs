@@ -158,39 +158,60 @@ mod tests {
         out
     }
 
-    fn resumed(protocol: rt_config::BusProtocol) {
+    /// The largest target step the ramp's rule allows in one write, counts.
+    fn max_step() -> u16 {
+        (RESUME_DEG_PER_S * COUNTS_PER_DEG * RAMP_STEP_MAX_US as f64 / 1e6).ceil() as u16
+    }
+
+    /// A bus on `protocol` that starts from measured positions, on ideal servos holding 24248
+    /// counts (their start) with `faults`: the line, the loop, the joints in bus order.
+    fn measuring_bus(
+        protocol: rt_config::BusProtocol,
+        faults: crate::virtual_time::Faults,
+    ) -> (VirtualIo<IdealServos>, BusLoop, Vec<rt_config::JointConfig>) {
         let mut cfg = rt_config::Config::default();
         cfg.bus.protocol = protocol;
         let joints: Vec<_> = cfg.robot.joints_in_bus_order().collect();
         let sc = ScheduleConfig::from_config(&cfg.bus, &cfg.safety);
         let ids: Vec<u8> = joints.iter().map(|j| j.servo_id).collect();
-        // The servos hold 24248 counts (the ideal servos' start); the targets are 0.4 rad
-        // from the joints' zero, tens of degrees away for most.
-        let mut io = VirtualIo::new(IdealServos::new(&ids, sc.baud, true, 200), 1000);
+        let servos = IdealServos::new(&ids, sc.baud, true, 200).with_faults(faults);
         let mut sched = Scheduler::new(sc, &joints).unwrap();
         sched.start_from_measured(RESUME_DEG_PER_S);
-        let mut lp = BusLoop::new(sched, true);
+        (
+            VirtualIo::new(servos, 1000),
+            BusLoop::new(sched, true),
+            joints,
+        )
+    }
+
+    /// One bus cycle with joint targets `seq` of 0.4 rad at every joint (tens of degrees from
+    /// the servos' start for most), its wire events pushed to `ev`.
+    fn cycle(lp: &mut BusLoop, io: &mut VirtualIo<IdealServos>, seq: u64, ev: &mut Vec<WireEvent>) {
+        let mut t = JointTargets::default();
+        t.stamp.seq = seq;
+        for a in t.angles.iter_mut().flatten() {
+            *a = 0.4;
+        }
+        let mut once = Some(t);
+        lp.run_cycle(io, &mut |_| once.take(), |e| ev.push(*e))
+            .unwrap();
+    }
+
+    fn resumed(protocol: rt_config::BusProtocol) {
+        let (mut io, mut lp, joints) = measuring_bus(protocol, Default::default());
         let mut ev = Vec::new();
         for seq in 1..200u64 {
-            let mut t = JointTargets::default();
-            t.stamp.seq = seq;
-            for a in t.angles.iter_mut().flatten() {
-                *a = 0.4;
-            }
-            let mut once = Some(t);
-            lp.run_cycle(&mut io, &mut |_| once.take(), |e| ev.push(*e))
-                .unwrap();
+            cycle(&mut lp, &mut io, seq, &mut ev);
         }
         let writes = target_writes(&ev);
         let first_write = writes.first().unwrap().0;
         // Every servo's position was read before the first target write.
         let reads_before = ev.iter().filter(|e| !e.tx && e.t_us < first_write).count();
         assert!(
-            reads_before >= ids.len(),
+            reads_before >= joints.len(),
             "{protocol:?}: {reads_before} answers"
         );
-        let max_step =
-            (RESUME_DEG_PER_S * COUNTS_PER_DEG * RAMP_STEP_MAX_US as f64 / 1e6).ceil() as u16;
+        let max_step = max_step();
         for (k, j) in joints.iter().enumerate() {
             let id = j.servo_id;
             let target = j.theta_to_counts(0.4).counts;
@@ -227,20 +248,17 @@ mod tests {
     /// than sending it its target directly, and ramps it from where it is too.
     fn a_late_answer(protocol: rt_config::BusProtocol) {
         use crate::virtual_time::Faults;
-        let mut cfg = rt_config::Config::default();
-        cfg.bus.protocol = protocol;
-        let joints: Vec<_> = cfg.robot.joints_in_bus_order().collect();
-        let sc = ScheduleConfig::from_config(&cfg.bus, &cfg.safety);
-        let ids: Vec<u8> = joints.iter().map(|j| j.servo_id).collect();
-        let late = ids[7];
-        let servos = IdealServos::new(&ids, sc.baud, true, 200).with_faults(Faults {
+        let late = rt_config::Config::default()
+            .robot
+            .joints_in_bus_order()
+            .nth(7)
+            .unwrap()
+            .servo_id;
+        let silent = Faults {
             silent_id: Some(late),
             ..Faults::default()
-        });
-        let mut io = VirtualIo::new(servos, 1000);
-        let mut sched = Scheduler::new(sc, &joints).unwrap();
-        sched.start_from_measured(RESUME_DEG_PER_S);
-        let mut lp = BusLoop::new(sched, true);
+        };
+        let (mut io, mut lp, _) = measuring_bus(protocol, silent);
         let mut ev = Vec::new();
         let mut measured_at = None;
         for seq in 1..100u64 {
@@ -248,19 +266,11 @@ mod tests {
                 io.line.set_faults(Faults::default());
                 measured_at = Some(io.now_us);
             }
-            let mut t = JointTargets::default();
-            t.stamp.seq = seq;
-            for a in t.angles.iter_mut().flatten() {
-                *a = 0.4;
-            }
-            let mut once = Some(t);
-            lp.run_cycle(&mut io, &mut |_| once.take(), |e| ev.push(*e))
-                .unwrap();
+            cycle(&mut lp, &mut io, seq, &mut ev);
         }
         assert_eq!(lp.scheduler().measure_cycles(), 3, "{protocol:?}");
         let writes = target_writes(&ev);
-        let max_step =
-            (RESUME_DEG_PER_S * COUNTS_PER_DEG * RAMP_STEP_MAX_US as f64 / 1e6).ceil() as u16;
+        let max_step = max_step();
         let first = writes
             .iter()
             .find(|w| w.1 == late)

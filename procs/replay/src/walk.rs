@@ -217,7 +217,9 @@ pub struct WalkSample<'a> {
     pub truth: &'a Truth,
 }
 
-fn command_line(seq: u64, spec: &WalkSpec, height: f64) -> String {
+/// The teleop command line of `spec`'s constant command (its gait and velocities) at body
+/// height `height`, sequence number `seq`: a line of a teleop log after its time.
+pub fn command_line(seq: u64, spec: &WalkSpec, height: f64) -> String {
     format!(
         "{{\"v\":1,\"seq\":{seq},\"vx\":{},\"vy\":{},\"yaw_rate\":{},\"height\":{height},\
          \"yaw\":0.0,\"pitch\":0.0,\"roll\":0.0,\"gait\":\"{}\"}}",

@@ -1,7 +1,7 @@
 //! `hexapod sim walk` in virtual time: the robot's body walks, its feet slide on ice, it stands up from
 //! lying, and the same walk gives the same figures.
 
-use hexapod_replay::walk::{walk, WalkReport, WalkSpec, COMMAND_PERIOD_US};
+use hexapod_replay::walk::{command_line, walk, WalkReport, WalkSpec, COMMAND_PERIOD_US};
 use rt_config::Config;
 
 fn tripod(vx: f64, seconds: f64) -> WalkSpec {
@@ -75,11 +75,12 @@ fn walk_then_stop(walk_s: f64, stand_s: f64, speed: f64) -> (WalkSpec, u64) {
     let mut t = 0;
     while t < end_us {
         let vx = if t < stop_us { speed } else { 0.0 };
-        log.push_str(&format!(
-            "{t} {{\"v\":1,\"seq\":{},\"vx\":{vx},\"vy\":0.0,\"yaw_rate\":0.0,\
-             \"height\":{height},\"yaw\":0.0,\"pitch\":0.0,\"roll\":0.0,\"gait\":\"tripod\"}}\n",
-            t / COMMAND_PERIOD_US + 1
-        ));
+        let command = WalkSpec {
+            vx,
+            ..WalkSpec::default()
+        };
+        let seq = t / COMMAND_PERIOD_US + 1;
+        log.push_str(&format!("{t} {}\n", command_line(seq, &command, height)));
         t += COMMAND_PERIOD_US;
     }
     let spec = WalkSpec {

@@ -283,8 +283,23 @@ fn swap_is_make_before_break_over_the_control_socket() {
     assert_eq!(row(&s, "teleop").pid, Some(report.new_pid));
     assert_eq!(row(&s, "teleop").restarts, 0);
     assert_eq!(row(&s, "base").pid, Some(base));
-    let cmdline = std::fs::read(format!("/proc/{}/cmdline", report.new_pid)).unwrap();
-    assert!(String::from_utf8_lossy(&cmdline).contains("64"));
+    // The new instance runs the new command line. Read until it shows: the swap answers once
+    // the new process has passed its exec, but the kernel fills /proc/PID/cmdline a moment
+    // later (an empty read in that window failed a CI run), and `sh` then execs `sleep`.
+    let cmdline_of_new = || {
+        let raw = std::fs::read(format!("/proc/{}/cmdline", report.new_pid)).unwrap_or_default();
+        String::from_utf8_lossy(&raw).replace('\0', " ")
+    };
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut cmdline = cmdline_of_new();
+    while !cmdline.contains("64") && Instant::now() < deadline {
+        thread::sleep(Duration::from_millis(5));
+        cmdline = cmdline_of_new();
+    }
+    assert!(
+        cmdline.contains("64"),
+        "new instance's command line: {cmdline:?}"
+    );
 
     // A swap whose new instance cannot start keeps the running one.
     let mut c = client(&path);

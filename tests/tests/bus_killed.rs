@@ -25,17 +25,7 @@ const PERIOD_US: u64 = 10_000;
 
 #[test]
 fn a_killed_bus_is_restarted_and_appends_to_the_trace() {
-    // The unloaded servos ([sim] physics = false): with the body simulated, the simulator's
-    // answers to the restarted bus come 3-14 ms late (after the bus's next request) for the
-    // first cycles, so the new bus measures no position at all and, after its five measuring
-    // cycles, writes targets directly (docs/NOTES.md, "Known weak points"). What this test
-    // checks is the bus's restart, which the body does not change.
-    let mut sys = System::start_with(
-        EXE,
-        "sys-buskill",
-        "[sim]\nphysics = false\n",
-        &["--demo", "square"],
-    );
+    let mut sys = System::start(EXE, "sys-buskill", &["--demo", "square"]);
     let up = sys
         .wait_all_ready(Duration::from_secs(30))
         .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));

@@ -26,11 +26,6 @@ use hexapod_bus::rules::{frame_us, Rules};
 use hexapod_bus::trace::Dir;
 use hexapod_tests::{BusLog, System};
 
-/// The unloaded servos: with the body simulated, servo-sim's heartbeats stopped for a second
-/// around the swaps in this test (docs/NOTES.md, "Known weak points"); what it checks is the
-/// hand-over, which the body does not change.
-const UNLOADED: &str = "[sim]\nphysics = false\n";
-
 const EXE: &str = env!("CARGO_BIN_EXE_hexapod-under-test");
 
 /// Time around a swap in which joint target changes are compared with the rest, µs.
@@ -38,7 +33,7 @@ const SWAP_WINDOW_US: u64 = 400_000;
 
 #[test]
 fn the_bus_is_swapped_three_times_while_a_client_walks() {
-    let mut sys = System::start_with(EXE, "sys-busswap", UNLOADED, &["--duration", "14"]);
+    let mut sys = System::start(EXE, "sys-busswap", &["--duration", "14"]);
     let up = sys
         .wait_all_ready(Duration::from_secs(30))
         .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));

@@ -23,11 +23,6 @@ use std::time::{Duration, Instant};
 
 use hexapod_tests::{process, BusLog, System};
 
-/// The unloaded servos: with the body simulated, servo-sim's heartbeats stopped for a second
-/// around the swaps and kills in this test (docs/NOTES.md, "Known weak points"); what it checks is the
-/// hand-over, which the body does not change.
-const UNLOADED: &str = "[sim]\nphysics = false\n";
-
 const EXE: &str = env!("CARGO_BIN_EXE_hexapod-under-test");
 
 /// Time after a swap or kill (and before a swap) in which the bus is watched, µs.
@@ -107,7 +102,7 @@ fn median_cycle_us(cyc: &[(u64, [u16; 30])]) -> u64 {
 
 #[test]
 fn a_killed_gait_resumes_where_the_feet_are() {
-    let mut sys = System::start_with(EXE, "sys-gaitkill", UNLOADED, &["--demo", "square"]);
+    let mut sys = System::start(EXE, "sys-gaitkill", &["--demo", "square"]);
     let up = sys
         .wait_all_ready(Duration::from_secs(30))
         .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));
@@ -206,7 +201,7 @@ fn a_killed_gait_resumes_where_the_feet_are() {
 
 #[test]
 fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
-    let mut sys = System::start_with(EXE, "sys-gaitswap", UNLOADED, &[]);
+    let mut sys = System::start(EXE, "sys-gaitswap", &[]);
     let up = sys
         .wait_all_ready(Duration::from_secs(30))
         .unwrap_or_else(|| panic!("the process set did not come up:\n{}", sys.log_text()));

@@ -525,16 +525,26 @@ impl Robot {
     fn read_contacts(&mut self) {
         let dt = self.model.step_s;
         let np = &self.world.narrow_phase;
+        // A part touches the ground while the ground pushes it: some contact point took a
+        // normal impulse in the last step. The solver's contacts alone are not enough: they
+        // include speculative ones up to the prediction distance (2 mm here), so a foot
+        // lifting off (or hovering just above the ground) would count as standing and its
+        // motion in the air as slip (1-3 mm at the end of a wave stance, measured).
         let force_on = |collider: ColliderHandle| -> Option<Vector3<f64>> {
             let pair = np.contact_pair(collider, self.ground)?;
             if !pair.has_any_active_contact() {
                 return None;
             }
             let mut f = Vector::ZERO;
+            let mut pushed = false;
             for m in pair.solver_manifolds() {
                 for p in &m.points {
                     f += m.data.normal * p.data.impulse + p.data.warmstart_tangent_world;
+                    pushed |= p.data.impulse > 0.0;
                 }
+            }
+            if !pushed {
+                return None;
             }
             // The impulses act on collider 1 along the normal from 1 to 2 with a minus sign:
             // the force on our part is the opposite of what it applies to the ground.

@@ -7,7 +7,8 @@ use crate::{Divergence, JOINTS, LEGS};
 /// One foot's contact with the ground.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FootTruth {
-    /// The foot touches the ground.
+    /// The foot touches the ground: the ground pushes it (a normal impulse in the last step;
+    /// a foot within the solver's 2 mm prediction distance but not pressed is in the air).
     pub contact: bool,
     /// Force of the ground on the foot, world frame, N (zero in the air).
     pub force_n: Vector3<f64>,
@@ -37,7 +38,7 @@ pub struct Truth {
     pub angular_velocity: Vector3<f64>,
     /// The six feet, legs 1..6.
     pub feet: [FootTruth; LEGS],
-    /// The body box itself touches the ground.
+    /// The body box itself touches the ground (the ground pushes it, as for a foot).
     pub body_contact: bool,
     /// Torque of each servo's motor on its joint, along Θ, N·m (`leg · 5 + joint`).
     pub joint_torque_nm: [f64; JOINTS],

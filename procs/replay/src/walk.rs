@@ -15,7 +15,7 @@
 //! and wave) after it to the end. Same configuration and arguments,
 //! same summary, byte for byte.
 
-use hexapod_physics::Truth;
+use hexapod_physics::{FootTruth, Truth};
 use hexapod_servo_sim::body::BodyStart;
 use hexapod_teleop::protocol::Limits;
 use nalgebra::Vector3;
@@ -35,6 +35,52 @@ pub const SETTLE_LYING_US: u64 = 3_000_000;
 pub const COMMAND_PERIOD_US: u64 = 50_000;
 /// Roll or pitch beyond this is a fall, degrees.
 pub const FALL_TILT_DEG: f64 = 30.0;
+/// A foot that has not touched the ground for this long has lifted off, µs: shorter gaps are
+/// bounces within one stance.
+pub const LIFT_OFF_US: u64 = 30_000;
+
+/// One foot's stances, from its contact in each physics sample: a stance runs from touchdown
+/// to lift-off, and a drop of the contact shorter than [`LIFT_OFF_US`] stays in it.
+#[derive(Debug, Clone, Copy, Default)]
+struct StanceTracker {
+    /// The stance in progress: `slip_total_m` and `slid_m` at touchdown, the touchdown's time
+    /// and the last time the foot touched, µs.
+    open: Option<(f64, nalgebra::Vector2<f64>, u64, u64)>,
+}
+
+/// A stance that ended: how far the foot slid, net and along its path, m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct StanceSlip {
+    net_m: f64,
+    path_m: f64,
+}
+
+impl StanceTracker {
+    /// Feeds the foot's state at `t_us`; returns the slip of a stance that ended then, if it
+    /// lasted at least 0.1 s and its last contact was at or after `counted_from_us`.
+    fn update(&mut self, t_us: u64, foot: &FootTruth, counted_from_us: u64) -> Option<StanceSlip> {
+        match (&mut self.open, foot.contact) {
+            (None, true) => {
+                self.open = Some((foot.slip_total_m, foot.slid_m, t_us, t_us));
+                None
+            }
+            (Some(open), true) => {
+                open.3 = t_us;
+                None
+            }
+            (Some((path_at, slid_at, since, touched)), false) if t_us - *touched >= LIFT_OFF_US => {
+                let counted = *touched >= counted_from_us && *touched - *since >= 100_000;
+                let slip = StanceSlip {
+                    net_m: (foot.slid_m - *slid_at).norm(),
+                    path_m: foot.slip_total_m - *path_at,
+                };
+                self.open = None;
+                counted.then_some(slip)
+            }
+            _ => None,
+        }
+    }
+}
 
 /// What to walk.
 #[derive(Debug, Clone, PartialEq)]
@@ -341,8 +387,7 @@ pub fn walk(
     let mut body_vel_n = 0.0f64;
     let mut path = 0.0f64;
     let mut prev_pos: Option<Vector3<f64>> = None;
-    // Per foot: slid distance at touchdown, and whether it is in contact.
-    let mut stance: [Option<(f64, nalgebra::Vector2<f64>, u64)>; LEGS] = [None; LEGS];
+    let mut stances = [StanceTracker::default(); LEGS];
     let mut slips = Acc::default();
     let mut slip_paths = Acc::default();
     let mut standing_max = 0.0f64;
@@ -419,18 +464,10 @@ pub fn walk(
             }
         }
         // Stances: slid distance from touchdown to lift-off.
-        for (leg, foot) in truth.feet.iter().enumerate() {
-            match (stance[leg], foot.contact) {
-                (None, true) => stance[leg] = Some((foot.slip_total_m, foot.slid_m, t)),
-                (Some((path_at, slid_at, since)), false) => {
-                    // A stance of at least 0.1 s that ended in the steady part.
-                    if t >= steady_from && t - since >= 100_000 {
-                        slips.add((foot.slid_m - slid_at).norm() * 1e3);
-                        slip_paths.add((foot.slip_total_m - path_at) * 1e3);
-                    }
-                    stance[leg] = None;
-                }
-                _ => {}
+        for (tracker, foot) in stances.iter_mut().zip(&truth.feet) {
+            if let Some(slip) = tracker.update(t, foot, steady_from) {
+                slips.add(slip.net_m * 1e3);
+                slip_paths.add(slip.path_m * 1e3);
             }
         }
         if t >= steady_from {
@@ -525,40 +562,55 @@ fn thread_cpu_s() -> f64 {
 mod tests {
     use super::*;
 
+    fn foot(contact: bool, slid_mm: f64) -> FootTruth {
+        FootTruth {
+            contact,
+            slid_m: nalgebra::Vector2::new(slid_mm * 1e-3, 0.0),
+            slip_total_m: slid_mm * 1e-3,
+            ..FootTruth::default()
+        }
+    }
+
+    /// Feeds (time µs, contact, slid mm) samples; the slips of the stances that ended, mm.
+    fn slips(samples: &[(u64, bool, f64)], counted_from_us: u64) -> Vec<f64> {
+        let mut tracker = StanceTracker::default();
+        samples
+            .iter()
+            .filter_map(|&(t, c, mm)| tracker.update(t, &foot(c, mm), counted_from_us))
+            .map(|s| (s.net_m * 1e3 * 1e6).round() / 1e6)
+            .collect()
+    }
+
     #[test]
-    #[ignore]
-    fn explore() {
-        let cfg = Config::default();
-        let spec = WalkSpec {
-            vx: 0.05,
-            seconds: 6.0,
-            lying: std::env::var("LYING").is_ok(),
-            ..WalkSpec::default()
-        };
-        let mut k = 0u64;
-        let r = walk(&cfg, &spec, |s, _| {
-            k += 1;
-            if k.is_multiple_of(40) {
-                let p = s.truth.body.translation.vector;
-                let (r, pi, y) = s.truth.roll_pitch_yaw();
-                eprintln!(
-                    "t {:.2} pos {:.3} {:.3} {:.4} rpy {:.1} {:.1} {:.1} feet {}",
-                    (s.t_us as f64 - s.t0_us as f64) * 1e-6,
-                    p.x,
-                    p.y,
-                    p.z,
-                    r.to_degrees(),
-                    pi.to_degrees(),
-                    y.to_degrees(),
-                    s.truth
-                        .feet
-                        .iter()
-                        .map(|f| if f.contact { '1' } else { '0' })
-                        .collect::<String>()
-                );
-            }
-        })
-        .unwrap();
-        eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
+    fn a_bounce_within_a_stance_does_not_end_it() {
+        // Touchdown at 0, a 20 ms bounce at 200 ms, lift-off after 400 ms.
+        let s = [
+            (0, true, 0.0),
+            (190_000, true, 0.1),
+            (200_000, false, 0.1),
+            (220_000, true, 0.1),
+            (400_000, true, 0.3),
+            (429_000, false, 0.3),
+            (430_000, false, 0.3),
+        ];
+        assert_eq!(slips(&s, 0), vec![0.3]);
+    }
+
+    #[test]
+    fn a_lift_of_the_foot_ends_the_stance_and_short_or_early_ones_are_not_counted() {
+        let s = [
+            (0, true, 0.0),
+            (150_000, true, 0.5),
+            (180_000, false, 0.5), // lifted 30 ms: a stance of 150 ms, 0.5 mm
+            (300_000, true, 0.5),
+            (350_000, true, 0.6),
+            (400_000, false, 0.6), // 50 ms: too short to count
+            (500_000, true, 0.6),
+            (700_000, true, 1.6),
+            (800_000, false, 1.6), // 200 ms, 1 mm
+        ];
+        assert_eq!(slips(&s, 0), vec![0.5, 1.0]);
+        // Stances whose last contact came before the steady part are left out.
+        assert_eq!(slips(&s, 200_000), vec![1.0]);
     }
 }

@@ -61,6 +61,8 @@ fn on_ice_the_feet_slide() {
     // body still makes most of its way at this walking pace: a steady walk needs little
     // traction once the legs do not fight one another (docs/NOTES.md, "The robot's body").
     assert!(ice.slip_per_step_mm[0] > 4.0 * dry.slip_per_step_mm[0].max(0.5));
+    // Dry, a pressed foot holds: issue 21's goal, at most 2 mm a stance.
+    assert!(dry.slip_per_step_mm[1] <= 2.0, "{:?}", dry.slip_per_step_mm);
     assert!(ice.slip_path_per_step_mm[0] > 5.0 * dry.slip_path_per_step_mm[0].max(0.5));
     assert!(ice.peak_current_max_a > dry.peak_current_max_a);
 }

@@ -303,9 +303,30 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
         );
         assert!(
             f.repeats <= 1,
-            "swap {} ({name}): {} cycles in a row repeated the targets",
+            "swap {} ({name}): {} cycles in a row repeated the targets; the hand-overs \
+             (swaps at {:?} us on the bus's clock):\n{}",
             n + 1,
-            f.repeats
+            f.repeats,
+            swaps.iter().map(|s| (s.0, s.1, s.2)).collect::<Vec<_>>(),
+            handover_lines(&log_text)
         );
     }
+}
+
+/// The supervisor log's lines about the hand-overs and the gait's watchdog, for a failure.
+fn handover_lines(log: &str) -> String {
+    const WORDS: [&str; 8] = [
+        "took over",
+        "handed over",
+        "did not take over",
+        "standing by",
+        "resumed",
+        "watchdog",
+        "swap",
+        "stopped",
+    ];
+    log.lines()
+        .filter(|l| WORDS.iter().any(|w| l.contains(w)))
+        .collect::<Vec<_>>()
+        .join("\n")
 }

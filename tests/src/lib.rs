@@ -20,6 +20,7 @@ use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use hexapod_bus::trace::{self, Dir, Trace};
@@ -64,7 +65,16 @@ pub struct System {
     pub dir: tempfile::TempDir,
     /// The supervisor's stderr (its log and status lines).
     pub log: PathBuf,
+    /// Held while this process set runs: one set at a time per test binary.
+    _one_at_a_time: MutexGuard<'static, ()>,
 }
+
+/// Taken by every [`System`] for its lifetime. The tests of one binary run on parallel
+/// threads, and two process sets side by side (two simulated bodies, each servo-sim at
+/// SCHED_FIFO 85 with its bus at 80) on a 2-core machine starve each other: `gait_ik_swap`'s
+/// two tests together saw 330 ms without a bus frame and gait restarts that missed the bus's
+/// targets, and neither alone. Test binaries run one after another already.
+static ONE_PROCESS_SET: Mutex<()> = Mutex::new(());
 
 impl System {
     /// Starts `<exe> run --instance <unique> --trace <dir>/bus.trace` with a configuration
@@ -100,6 +110,10 @@ impl System {
         extra_config: &str,
         extra: &[&str],
     ) -> System {
+        // A test that failed while holding the lock poisons it; the next one runs anyway.
+        let one_at_a_time = ONE_PROCESS_SET
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         let dir = tempfile::tempdir().expect("temporary directory");
         let config = dir.path().join("hexapod.toml");
         // The thesis protocol: the sync read's response slots (about 140 µs each) do not
@@ -143,6 +157,7 @@ impl System {
             trace,
             dir,
             log,
+            _one_at_a_time: one_at_a_time,
         }
     }
 

@@ -315,7 +315,7 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
 
 /// The supervisor log's lines about the hand-overs and the gait's watchdog, for a failure.
 fn handover_lines(log: &str) -> String {
-    const WORDS: [&str; 8] = [
+    const WORDS: [&str; 10] = [
         "took over",
         "handed over",
         "did not take over",
@@ -324,6 +324,8 @@ fn handover_lines(log: &str) -> String {
         "watchdog",
         "swap",
         "stopped",
+        "offline",
+        "link",
     ];
     log.lines()
         .filter(|l| WORDS.iter().any(|w| l.contains(w)))

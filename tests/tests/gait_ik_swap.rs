@@ -307,7 +307,7 @@ fn gait_and_ik_are_swapped_three_times_each_while_a_client_walks() {
              (swaps at {:?} us on the bus's clock):\n{}",
             n + 1,
             f.repeats,
-            swaps.iter().map(|s| (s.0, s.1, s.2)).collect::<Vec<_>>(),
+            swaps,
             handover_lines(&log_text)
         );
     }

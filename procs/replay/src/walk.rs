@@ -43,9 +43,21 @@ pub const LIFT_OFF_US: u64 = 30_000;
 /// to lift-off, and a drop of the contact shorter than [`LIFT_OFF_US`] stays in it.
 #[derive(Debug, Clone, Copy, Default)]
 struct StanceTracker {
-    /// The stance in progress: `slip_total_m` and `slid_m` at touchdown, the touchdown's time
-    /// and the last time the foot touched, µs.
-    open: Option<(f64, nalgebra::Vector2<f64>, u64, u64)>,
+    /// The stance in progress.
+    open: Option<OpenStance>,
+}
+
+/// A stance in progress.
+#[derive(Debug, Clone, Copy)]
+struct OpenStance {
+    /// `FootTruth::slip_total_m` at touchdown, m.
+    path_at: f64,
+    /// `FootTruth::slid_m` at touchdown, m.
+    slid_at: nalgebra::Vector2<f64>,
+    /// Touchdown, µs.
+    since_us: u64,
+    /// The last time the foot touched, µs.
+    touched_us: u64,
 }
 
 /// A stance that ended: how far the foot slid, net and along its path, m.
@@ -61,18 +73,24 @@ impl StanceTracker {
     fn update(&mut self, t_us: u64, foot: &FootTruth, counted_from_us: u64) -> Option<StanceSlip> {
         match (&mut self.open, foot.contact) {
             (None, true) => {
-                self.open = Some((foot.slip_total_m, foot.slid_m, t_us, t_us));
+                self.open = Some(OpenStance {
+                    path_at: foot.slip_total_m,
+                    slid_at: foot.slid_m,
+                    since_us: t_us,
+                    touched_us: t_us,
+                });
                 None
             }
             (Some(open), true) => {
-                open.3 = t_us;
+                open.touched_us = t_us;
                 None
             }
-            (Some((path_at, slid_at, since, touched)), false) if t_us - *touched >= LIFT_OFF_US => {
-                let counted = *touched >= counted_from_us && *touched - *since >= 100_000;
+            (Some(open), false) if t_us - open.touched_us >= LIFT_OFF_US => {
+                let counted = open.touched_us >= counted_from_us
+                    && open.touched_us - open.since_us >= 100_000;
                 let slip = StanceSlip {
-                    net_m: (foot.slid_m - *slid_at).norm(),
-                    path_m: foot.slip_total_m - *path_at,
+                    net_m: (foot.slid_m - open.slid_at).norm(),
+                    path_m: foot.slip_total_m - open.path_at,
                 };
                 self.open = None;
                 counted.then_some(slip)

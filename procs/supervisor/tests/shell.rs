@@ -293,7 +293,7 @@ fn swap_is_make_before_break_over_the_control_socket() {
     let deadline = Instant::now() + Duration::from_secs(5);
     let mut cmdline = cmdline_of_new();
     while !cmdline.contains("64") && Instant::now() < deadline {
-        thread::sleep(Duration::from_millis(5));
+        thread::sleep(ms(5));
         cmdline = cmdline_of_new();
     }
     assert!(
